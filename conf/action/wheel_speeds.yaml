@@ -1,0 +1,2 @@
+# The paper, Eq. 6: three wheel speeds, a in [-1, 1]^3 -> 5 pi a rad/s.
+_target_: omniexp.env.actions.WheelSpeeds

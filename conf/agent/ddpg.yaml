@@ -1,0 +1,20 @@
+# DDPG with Table 3's hyperparameters.
+_target_: omniexp.agents.ddpg.DDPG
+actor_lr: 1.0e-4
+critic_lr: 1.0e-3
+gamma: 0.9
+tau: 0.001
+target_update_interval: 1      # C
+grad_clip: null
+batch_size: 64                 # M
+buffer_size: 10000             # |D|
+learning_starts: 500           # P, random-action steps before learning
+noise:
+  # N = 0.5 * 0.995^n: sigma0 in units of the normalised action (fraction of 5 pi rad/s),
+  # n = finished training episodes (decay_unit: episode) or env steps (step).
+  kind: gaussian               # gaussian | ou
+  sigma0: 0.5
+  decay: 0.995
+  decay_unit: episode
+  sigma_min: 0.0
+  theta: 0.15                  # OU mean reversion (ou only)

@@ -1,0 +1,32 @@
+# omniexp: the composed run configuration. Each group below is one pluggable piece.
+defaults:
+  - env: paper
+  - state: pose
+  - action: wheel_speeds
+  - reward: paper
+  - termination: distance_increase
+  - network: paper
+  - agent: ddpg
+  - trainer: default
+  - _self_
+  - experiment: null
+  - hparams_search: null
+
+# Seeds python, numpy, torch, the env and the noise. The obstacle layout has its own seed,
+# env.obstacles.layout_seed, so that seeds can vary with the layout fixed.
+seed: 0
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    # readable job folders: the overrides except the seed, then the seed
+    subdir: ${omniexp_job_dir:${hydra.job.override_dirname},${seed}}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        kv_sep: "="
+        item_sep: ","
+        exclude_keys: [seed, trainer.skip_done, trainer.resume, trainer.progress, hydra.launcher.n_jobs]

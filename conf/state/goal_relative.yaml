@@ -1,0 +1,3 @@
+# Target offset in the robot frame, wrap(theta_t - theta), and (x, y) for the fixed layout.
+_target_: omniexp.env.states.GoalRelativeState
+normalize: false

@@ -1,0 +1,8 @@
+# The paper's rule: after entering d0, end as soon as the distance to the target grows.
+rules:
+  collision:
+    _target_: omniexp.env.terminations.OnCollision
+  out_of_map:
+    _target_: omniexp.env.terminations.OnOutOfMap
+  distance_increase:
+    _target_: omniexp.env.terminations.DistanceIncrease

@@ -1,0 +1,11 @@
+total_steps: 50000             # env steps
+updates_per_step: 1
+eval_interval: 5000            # greedy evaluation every N env steps (0: only at the end)
+checkpoint_interval: 10000     # checkpoint every N env steps (0: only at the end)
+log_interval: 250
+resume: false                  # continue from checkpoints/last.pt in the run directory
+skip_done: false               # skip a job whose status.json says ok (re-run sweeps)
+objective: final_position_error   # metrics.json key the task returns (Optuna minimises it)
+torch_threads: 1
+progress: true
+eval_images: true

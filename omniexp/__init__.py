@@ -1,0 +1,8 @@
+"""omniexp: configuration-driven RL experiments on omnidirectional-robot pose control."""
+
+from gymnasium.envs.registration import register, registry
+
+__version__ = "0.1.0"
+
+if "omniexp/OmniPose-v0" not in registry:
+    register(id="omniexp/OmniPose-v0", entry_point="omniexp.env.omni_pose_env:OmniPoseEnv")

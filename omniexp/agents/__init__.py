@@ -1,0 +1,1 @@
+"""Agents: networks, replay buffer, exploration noise, DDPG and TD3."""

@@ -1,0 +1,83 @@
+"""Multilayer perceptrons for actor and critic (paper Tables 1 and 2)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "tanh": nn.Tanh,
+    "relu": nn.ReLU,
+    "elu": nn.ELU,
+    "silu": nn.SiLU,
+    "identity": nn.Identity,
+}
+
+
+def _activation(name: str, key: str) -> nn.Module:
+    if name not in ACTIVATIONS:
+        raise ValueError(f"{key}: unknown activation {name!r}; allowed: {', '.join(ACTIVATIONS)}")
+    return ACTIVATIONS[name]()
+
+
+def mlp(
+    in_dim: int,
+    hidden: Sequence[int],
+    out_dim: int,
+    activation: str = "tanh",
+    output_activation: str = "identity",
+    key: str = "network",
+) -> nn.Sequential:
+    """Dense layers ``in_dim -> hidden... -> out_dim`` with ``activation`` between them."""
+    layers: list[nn.Module] = []
+    last = in_dim
+    for width in hidden:
+        if int(width) < 1:
+            raise ValueError(f"{key}.hidden: layer sizes must be >= 1, got {list(hidden)}")
+        layers += [nn.Linear(last, int(width)), _activation(activation, f"{key}.activation")]
+        last = int(width)
+    layers += [nn.Linear(last, out_dim), _activation(output_activation, f"{key}.output_activation")]
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """Deterministic policy: state (B, obs_dim) -> action (B, act_dim) in [-1, 1].
+
+    Paper Table 1: 3 -> 32 -> 256 -> 32 -> 3, tanh everywhere, output 5 pi tanh. The env's
+    normalised action space carries the 5 pi factor, so the output here is ``tanh``.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int] = (32, 256, 32),
+        activation: str = "tanh",
+    ) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim, hidden, act_dim, activation, "tanh", key="network.actor")
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)  # type: ignore[no-any-return]
+
+
+class Critic(nn.Module):
+    """Action value: (state (B, obs_dim), action (B, act_dim)) -> Q (B, 1).
+
+    Paper Table 2: (3 + 3) -> 32 -> 256 -> 32 -> 1, tanh, linear output.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int] = (32, 256, 32),
+        activation: str = "tanh",
+    ) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim + act_dim, hidden, 1, activation, "identity", key="network.critic")
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, action], dim=-1))  # type: ignore[no-any-return]

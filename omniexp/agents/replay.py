@@ -1,0 +1,92 @@
+"""A fixed-size FIFO replay buffer over numpy arrays (paper Table 3: |D| = 10000)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Batch:
+    """A minibatch of B transitions: obs (B, obs_dim), actions (B, act_dim), rewards (B,),
+    next_obs (B, obs_dim), terminated (B,) as float 0/1."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+
+
+class ReplayBuffer:
+    """Ring buffer of transitions. Stores ``terminated`` only: a truncated transition is an
+    ordinary one whose next state is bootstrapped."""
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int) -> None:
+        if capacity < 1:
+            raise ValueError(f"agent.buffer_size: must be >= 1, got {capacity}")
+        self.capacity = int(capacity)
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros((capacity, act_dim), dtype=np.float32)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.position = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+    ) -> None:
+        """Store one transition, overwriting the oldest when full."""
+        i = self.position
+        self.obs[i] = obs
+        self.actions[i] = action
+        self.rewards[i] = reward
+        self.next_obs[i] = next_obs
+        self.terminated[i] = float(terminated)
+        self.position = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        """Uniform sample of ``batch_size`` stored transitions (with replacement)."""
+        idx = rng.integers(0, self.size, size=batch_size)
+        return Batch(
+            self.obs[idx],
+            self.actions[idx],
+            self.rewards[idx],
+            self.next_obs[idx],
+            self.terminated[idx],
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        n = self.size
+        return {
+            "obs": self.obs[:n].copy(),
+            "actions": self.actions[:n].copy(),
+            "rewards": self.rewards[:n].copy(),
+            "next_obs": self.next_obs[:n].copy(),
+            "terminated": self.terminated[:n].copy(),
+            "position": self.position,
+            "size": self.size,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        n = int(state["size"])
+        if n > self.capacity:
+            raise ValueError(
+                f"checkpoint: replay buffer holds {n} > agent.buffer_size={self.capacity}"
+            )
+        for key in ("obs", "actions", "rewards", "next_obs", "terminated"):
+            getattr(self, key)[:n] = state[key]
+        self.position = int(state["position"])
+        self.size = n

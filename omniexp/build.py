@@ -1,0 +1,182 @@
+"""Build env, agent, noise, buffer and trainer settings from a composed Hydra config.
+
+The pluggable pieces (state, action, reward terms, termination rules, agent class) are
+``_target_`` nodes instantiated with :func:`hydra.utils.instantiate`; nothing here switches
+on option names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from omniexp.agents.ddpg import DDPG
+from omniexp.agents.noise import GaussianNoise, make_noise
+from omniexp.agents.replay import ReplayBuffer
+from omniexp.env.actions import ActionDefinition
+from omniexp.env.omni_pose_env import OmniPoseEnv
+from omniexp.env.rewards import RewardTerm
+from omniexp.env.states import StateDefinition
+from omniexp.env.terminations import TerminationRule
+from omniexp.sim.kinematics import Kinematics
+from omniexp.train.trainer import TrainerSettings
+
+
+class ConfigError(ValueError):
+    """A configuration value that is out of range, of the wrong type, or unknown."""
+
+
+def _instantiate(node: Any, key: str, kind: type) -> Any:
+    """Instantiate a ``_target_`` node and check it is a ``kind``; errors name ``key``."""
+    if not isinstance(node, Mapping | DictConfig) or "_target_" not in node:
+        raise ConfigError(f"{key}: expected a node with _target_, got {node!r}")
+    try:
+        obj = instantiate(node)
+    except InstantiationException as exc:
+        cause = exc.__cause__
+        if isinstance(cause, ValueError):
+            raise ConfigError(str(cause)) from exc
+        first = str(exc).strip().splitlines()[0]
+        raise ConfigError(f"{key}: cannot build {node.get('_target_')!r}: {first}") from exc
+    if not isinstance(obj, kind):
+        raise ConfigError(f"{key}: {node['_target_']} is not a {kind.__name__}")
+    return obj
+
+
+def _named(nodes: Any, key: str, kind: type) -> dict[str, Any]:
+    if nodes is None:
+        return {}
+    if not isinstance(nodes, Mapping | DictConfig):
+        raise ConfigError(f"{key}: expected a mapping of name -> term, got {type(nodes).__name__}")
+    return {
+        str(name): _instantiate(node, f"{key}.{name}", kind)
+        for name, node in nodes.items()
+        if node is not None
+    }
+
+
+def make_env(cfg: DictConfig, render_mode: str | None = None) -> OmniPoseEnv:
+    """The env described by ``cfg.env``, ``cfg.state``, ``cfg.action``, ``cfg.reward`` and
+    ``cfg.termination``."""
+    e = cfg.env
+    try:
+        kin = Kinematics(
+            wheel_radius=float(e.kinematics.wheel_radius),
+            body_radius=float(e.kinematics.body_radius),
+            wheel_angles_deg=tuple(e.kinematics.wheel_angles_deg),
+            variant=e.kinematics.variant,
+            wheel_limit=float(e.kinematics.wheel_limit),
+        )
+        obstacles = e.obstacles
+        explicit = obstacles.get("explicit")
+        return OmniPoseEnv(
+            kinematics=kin,
+            state=_instantiate(cfg.state, "state", StateDefinition),
+            action=_instantiate(cfg.action, "action", ActionDefinition),
+            rewards=_named(cfg.reward.terms, "reward.terms", RewardTerm),
+            terminations=_named(cfg.termination.rules, "termination.rules", TerminationRule),
+            reward_scale=float(cfg.reward.scale),
+            dt=float(e.dt),
+            width=float(e.width),
+            height=float(e.height),
+            start=list(e.start),
+            target=list(e.target),
+            d0=float(e.d0),
+            max_episode_steps=int(e.max_episode_steps),
+            obstacles=OmegaConf.to_container(explicit) if explicit is not None else None,
+            obstacle_count=int(obstacles.count),
+            obstacle_diameter_range=list(obstacles.diameter_range),
+            layout_seed=int(obstacles.layout_seed),
+            clearance=float(obstacles.clearance),
+            render_mode=render_mode,
+        )
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+#: Keys of the ``agent`` group that configure the loop, not the learner's constructor.
+LOOP_KEYS = ("batch_size", "buffer_size", "learning_starts", "noise")
+
+
+def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> DDPG:
+    """The learner of ``cfg.agent`` (its ``_target_``) with the networks of ``cfg.network``."""
+    n = cfg.network
+    node = {k: v for k, v in OmegaConf.to_container(cfg.agent).items() if k not in LOOP_KEYS}
+    try:
+        agent = instantiate(
+            node,
+            obs_dim=obs_dim,
+            act_dim=act_dim,
+            actor_hidden=list(n.actor_hidden),
+            critic_hidden=list(n.critic_hidden),
+            activation=n.activation,
+        )
+    except InstantiationException as exc:
+        cause = exc.__cause__
+        if isinstance(cause, ValueError):
+            raise ConfigError(str(cause)) from exc
+        raise ConfigError(f"agent: {str(exc).strip().splitlines()[0]}") from exc
+    if not isinstance(agent, DDPG):
+        raise ConfigError(f"agent._target_: {node.get('_target_')} is not a DDPG-family agent")
+    return agent
+
+
+def make_noise_from_cfg(cfg: DictConfig, act_dim: int) -> GaussianNoise:
+    nz = cfg.agent.noise
+    try:
+        return make_noise(
+            kind=nz.kind,
+            act_dim=act_dim,
+            sigma0=float(nz.sigma0),
+            decay=float(nz.decay),
+            decay_unit=nz.decay_unit,
+            sigma_min=float(nz.sigma_min),
+            theta=float(nz.theta),
+        )
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+def make_buffer(cfg: DictConfig, obs_dim: int, act_dim: int) -> ReplayBuffer:
+    size = int(cfg.agent.buffer_size)
+    if size < 1:
+        raise ConfigError(f"agent.buffer_size: must be >= 1, got {size}")
+    return ReplayBuffer(size, obs_dim, act_dim)
+
+
+def make_settings(cfg: DictConfig) -> TrainerSettings:
+    t, a = cfg.trainer, cfg.agent
+    settings = TrainerSettings(
+        total_steps=int(t.total_steps),
+        learning_starts=int(a.learning_starts),
+        batch_size=int(a.batch_size),
+        updates_per_step=int(t.updates_per_step),
+        eval_interval=int(t.eval_interval),
+        checkpoint_interval=int(t.checkpoint_interval),
+        log_interval=int(t.log_interval),
+        progress=bool(t.progress),
+        eval_images=bool(t.eval_images),
+    )
+    checks = {
+        "trainer.total_steps": (settings.total_steps, 1),
+        "agent.learning_starts": (settings.learning_starts, 0),
+        "agent.batch_size": (settings.batch_size, 1),
+        "trainer.updates_per_step": (settings.updates_per_step, 0),
+        "trainer.eval_interval": (settings.eval_interval, 0),
+        "trainer.checkpoint_interval": (settings.checkpoint_interval, 0),
+        "trainer.log_interval": (settings.log_interval, 1),
+    }
+    for key, (value, low) in checks.items():
+        if value < low:
+            raise ConfigError(f"{key}: must be >= {low}, got {value}")
+    if settings.batch_size > int(a.buffer_size):
+        raise ConfigError(
+            f"agent.batch_size: {settings.batch_size} exceeds agent.buffer_size={a.buffer_size}"
+        )
+    return settings

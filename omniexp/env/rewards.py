@@ -1,0 +1,105 @@
+"""Reward terms of the paper's Eq. 8-9 with Table 4's values; the env sums them.
+
+Each term is a small callable ``term(transition) -> float``. Which terms a run uses, and
+their coefficients, come from the ``reward`` config group; a term not listed is not paid.
+Signs: Table 4 lists positive coefficients k4..k6, and the text calls R4-R6 penalties, so
+the terms pay ``-k * quantity``. Angles are wrapped before they are penalised.
+"""
+
+from __future__ import annotations
+
+from omniexp.env.transition import Transition
+
+
+class RewardTerm:
+    """Base class: one additive reward term."""
+
+    def __call__(self, t: Transition) -> float:
+        raise NotImplementedError
+
+
+def _non_negative(key: str, value: float) -> float:
+    if not value >= 0:
+        raise ValueError(f"reward.{key}: must be >= 0, got {value}")
+    return float(value)
+
+
+class CollisionPenalty(RewardTerm):
+    """R1: ``value`` (Table 4: -1000) on the step the robot hits an obstacle."""
+
+    def __init__(self, value: float = -1000.0) -> None:
+        self.value = float(value)
+
+    def __call__(self, t: Transition) -> float:
+        return self.value if t.collided else 0.0
+
+
+class OutOfMapPenalty(RewardTerm):
+    """R2: ``value`` (Table 4: -1000) on the step the robot leaves the map."""
+
+    def __init__(self, value: float = -1000.0) -> None:
+        self.value = float(value)
+
+    def __call__(self, t: Transition) -> float:
+        return self.value if t.out_of_map else 0.0
+
+
+class TargetRegionBonus(RewardTerm):
+    """R3 (Eq. 9): ``min(k3 / d, cap)`` while d <= d0, else 0. Paid on every such step."""
+
+    def __init__(self, k3: float = 10.0, d0: float = 0.5, cap: float = 1000.0) -> None:
+        self.k3 = _non_negative("k3", k3)
+        if not d0 > 0:
+            raise ValueError(f"env.d0: must be > 0, got {d0}")
+        self.d0 = float(d0)
+        self.cap = _non_negative("cap", cap)
+
+    def __call__(self, t: Transition) -> float:
+        if t.distance > self.d0:
+            return 0.0
+        return min(self.k3 / max(t.distance, 1e-12), self.cap)
+
+
+class OrientationPenalty(RewardTerm):
+    """R4: ``-k4 * |wrap(theta_t - theta)|`` [rad]."""
+
+    def __init__(self, k4: float = 5.0) -> None:
+        self.k4 = _non_negative("k4", k4)
+
+    def __call__(self, t: Transition) -> float:
+        return -self.k4 * abs(t.orientation_error)
+
+
+class OrientationChangePenalty(RewardTerm):
+    """R5: ``-k5 * |wrap(theta_i - theta_(i-1))|`` [rad]."""
+
+    def __init__(self, k5: float = 20.0) -> None:
+        self.k5 = _non_negative("k5", k5)
+
+    def __call__(self, t: Transition) -> float:
+        return -self.k5 * abs(t.orientation_change)
+
+
+class DistancePenalty(RewardTerm):
+    """R6: ``-k6 * d`` [m]."""
+
+    def __init__(self, k6: float = 3.0) -> None:
+        self.k6 = _non_negative("k6", k6)
+
+    def __call__(self, t: Transition) -> float:
+        return -self.k6 * t.distance
+
+
+class ProgressReward(RewardTerm):
+    """Potential-based shaping ``k * (d_prev - gamma d)``: pays progress toward the target.
+
+    Not in the paper; an option for the learning-quality work (Ng et al. 1999: it leaves
+    the optimal policy unchanged).
+    """
+
+    def __init__(self, k: float = 10.0, gamma: float = 1.0) -> None:
+        self.k = _non_negative("k", k)
+        self.gamma = float(gamma)
+
+    def __call__(self, t: Transition) -> float:
+        return self.k * (t.prev_distance - self.gamma * t.distance)

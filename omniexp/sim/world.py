@@ -1,0 +1,165 @@
+"""The world: a rectangular map with circular obstacles (paper section 4.1).
+
+Coordinates are metres, the map spans ``[0, width] x [0, height]``. Obstacles are an array of
+shape ``(K, 3)`` holding ``(x, y, radius)``. The robot is a disc of ``robot_radius``; it
+collides when its disc overlaps an obstacle and leaves the map when its disc crosses a wall.
+
+Collision is checked along the straight segment a step travels (Eq. 7 translates along a
+straight line during a step), so no step, however fast, passes through an obstacle unseen.
+The map is convex, so checking the end point suffices for the walls.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Extra free space [m] kept around the start and the target when obstacles are sampled.
+DEFAULT_CLEARANCE = 0.5
+
+
+class LayoutError(ValueError):
+    """An obstacle layout that cannot be built from the requested parameters."""
+
+
+@dataclass(frozen=True)
+class World:
+    """Map bounds, obstacles and robot size.
+
+    Args:
+        width, height: map size [m], > 0.
+        obstacles: array (K, 3) of (x, y, radius) [m].
+        robot_radius: the robot's body radius [m], > 0.
+    """
+
+    width: float = 10.0
+    height: float = 10.0
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    robot_radius: float = 0.125
+
+    def __post_init__(self) -> None:
+        for key in ("width", "height", "robot_radius"):
+            value = getattr(self, key)
+            if not value > 0:
+                raise ValueError(f"env.world.{key}: must be > 0, got {value}")
+        obstacles = np.asarray(self.obstacles, dtype=float).reshape(-1, 3)
+        if (obstacles[:, 2] <= 0).any():
+            raise LayoutError("env.world.obstacles: every obstacle radius must be > 0")
+        object.__setattr__(self, "obstacles", obstacles)
+
+    def contains(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Whether points (N, 2) lie inside the map shrunk by ``margin`` [m]; shape (N,)."""
+        x, y = xy[..., 0], xy[..., 1]
+        return (
+            (x >= margin) & (x <= self.width - margin) & (y >= margin) & (y <= self.height - margin)
+        )
+
+    def out_of_map(self, xy: np.ndarray) -> np.ndarray:
+        """Whether the robot disc centred at xy (N, 2) crosses a wall; shape (N,)."""
+        return ~self.contains(xy, self.robot_radius)
+
+    def obstacle_clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Distance [m] from robot discs at xy (N, 2) to the nearest obstacle surface; (N,).
+
+        Negative means overlap; +inf without obstacles.
+        """
+        if len(self.obstacles) == 0:
+            return np.full(xy.shape[:-1], np.inf)
+        delta = xy[..., None, :] - self.obstacles[:, :2]
+        gap = np.linalg.norm(delta, axis=-1) - self.obstacles[:, 2] - self.robot_radius
+        return gap.min(axis=-1)  # type: ignore[no-any-return]
+
+    def swept_collision(self, start_xy: np.ndarray, end_xy: np.ndarray) -> np.ndarray:
+        """Whether the robot disc moving on segments start -> end (N, 2) touches an obstacle."""
+        if len(self.obstacles) == 0:
+            return np.zeros(start_xy.shape[:-1], dtype=bool)
+        seg = (end_xy - start_xy)[..., None, :]  # (N, 1, 2)
+        rel = self.obstacles[:, :2] - start_xy[..., None, :]  # (N, K, 2)
+        seg_len2 = (seg**2).sum(-1)
+        t = np.clip((rel * seg).sum(-1) / np.where(seg_len2 > 0, seg_len2, 1.0), 0.0, 1.0)
+        closest = seg * t[..., None]
+        dist = np.linalg.norm(rel - closest, axis=-1)
+        return (dist < self.obstacles[:, 2] + self.robot_radius).any(axis=-1)  # type: ignore[no-any-return]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (what ``layout.json`` holds)."""
+        return {
+            "width": self.width,
+            "height": self.height,
+            "robot_radius": self.robot_radius,
+            "obstacles": [
+                {"x": float(x), "y": float(y), "radius": float(r)} for x, y, r in self.obstacles
+            ],
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write the layout as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> World:
+        """Inverse of :meth:`to_dict`."""
+        obstacles = np.array(
+            [[o["x"], o["y"], o["radius"]] for o in data.get("obstacles", [])], dtype=float
+        )
+        return cls(
+            width=float(data["width"]),
+            height=float(data["height"]),
+            obstacles=obstacles.reshape(-1, 3),
+            robot_radius=float(data["robot_radius"]),
+        )
+
+
+def sample_obstacles(
+    *,
+    count: int,
+    diameter_range: tuple[float, float],
+    width: float,
+    height: float,
+    keep_free: list[tuple[float, float]],
+    free_radius: float,
+    layout_seed: int,
+    max_tries: int = 10_000,
+) -> np.ndarray:
+    """Rejection-sample ``count`` non-overlapping circular obstacles, shape (count, 3).
+
+    Diameters are uniform in ``diameter_range`` (paper: (1.5, 2.5)). Obstacles lie fully
+    inside the map, do not overlap one another, and keep a disc of ``free_radius`` [m] around
+    each point in ``keep_free`` (start and target) clear. Deterministic in ``layout_seed``.
+
+    Raises:
+        LayoutError: when ``max_tries`` draws did not place every obstacle.
+    """
+    if count < 0:
+        raise LayoutError(f"env.obstacles.count: must be >= 0, got {count}")
+    low, high = diameter_range
+    if not 0 < low <= high:
+        raise LayoutError(
+            f"env.obstacles.diameter_range: need 0 < low <= high, got [{low}, {high}]"
+        )
+    rng = np.random.default_rng(layout_seed)
+    placed: list[tuple[float, float, float]] = []
+    tries = 0
+    while len(placed) < count:
+        tries += 1
+        if tries > max_tries:
+            raise LayoutError(
+                f"env.obstacles: could not place {count} obstacles of diameter {low}-{high} m "
+                f"on a {width}x{height} m map after {max_tries} tries "
+                f"(placed {len(placed)}); lower env.obstacles.count or the diameters"
+            )
+        radius = rng.uniform(low, high) / 2.0
+        if 2 * radius >= min(width, height):
+            continue
+        x = rng.uniform(radius, width - radius)
+        y = rng.uniform(radius, height - radius)
+        if any(np.hypot(x - fx, y - fy) < radius + free_radius for fx, fy in keep_free):
+            continue
+        if any(np.hypot(x - ox, y - oy) < radius + orad for ox, oy, orad in placed):
+            continue
+        placed.append((x, y, radius))
+    return np.array(placed, dtype=float).reshape(-1, 3)

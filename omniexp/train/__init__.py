@@ -1,0 +1,1 @@
+"""Training: the trainer loop, greedy evaluation, TensorBoard logging, checkpoints."""

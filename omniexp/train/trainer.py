@@ -1,0 +1,273 @@
+"""The training loop: explore, store, learn, evaluate greedily, log, checkpoint."""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from omniexp.agents.ddpg import DDPG, NonFiniteError
+from omniexp.agents.noise import GaussianNoise
+from omniexp.agents.replay import ReplayBuffer
+from omniexp.env.omni_pose_env import OmniPoseEnv
+from omniexp.env.render import episode_figure
+from omniexp.train.checkpoint import load_checkpoint, save_checkpoint
+from omniexp.train.evaluate import EpisodeResult, run_episode
+from omniexp.train.tblog import RunLogger
+
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass
+class TrainerSettings:
+    """Loop settings (``trainer`` and parts of the ``agent`` config group).
+
+    Args:
+        total_steps: env step budget.
+        learning_starts: P, random-action steps before learning (Table 3: 500).
+        batch_size: M (64). updates_per_step: learner updates per env step (1).
+        eval_interval: greedy evaluation every this many env steps (0 = only at the end).
+        checkpoint_interval: checkpoint every this many env steps (0 = only at the end).
+        log_interval: training scalars every this many env steps.
+        progress: show a tqdm bar.
+        eval_images: log the Figure-3 trajectory image at each evaluation.
+    """
+
+    total_steps: int = 50_000
+    learning_starts: int = 500
+    batch_size: int = 64
+    updates_per_step: int = 1
+    eval_interval: int = 5_000
+    checkpoint_interval: int = 10_000
+    log_interval: int = 250
+    progress: bool = True
+    eval_images: bool = True
+
+
+class Trainer:
+    """Trains ``agent`` on ``env`` and evaluates it greedily on ``eval_env`` (same layout)."""
+
+    def __init__(
+        self,
+        env: OmniPoseEnv,
+        eval_env: OmniPoseEnv,
+        agent: DDPG,
+        buffer: ReplayBuffer,
+        noise: GaussianNoise,
+        settings: TrainerSettings,
+        run_dir: str | Path,
+        seed: int,
+    ) -> None:
+        if settings.batch_size > buffer.capacity:
+            raise ValueError(
+                f"agent.batch_size: {settings.batch_size} exceeds "
+                f"agent.buffer_size={buffer.capacity}"
+            )
+        self.env, self.eval_env, self.agent = env, eval_env, agent
+        self.buffer, self.noise, self.s = buffer, noise, settings
+        self.run_dir = Path(run_dir)
+        self.ckpt_path = self.run_dir / "checkpoints" / "last.pt"
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(seed)
+        self.step = 0
+        self.episode = 0
+        self.episode_return = 0.0
+        self.episode_terms: dict[str, float] = {}
+        self.last_episode: dict[str, float] = {}
+        self.last_eval: dict[str, Any] = {}
+        self.evaluations: list[dict[str, Any]] = []
+        self.learner_stats: dict[str, float] = {}
+        self.obs = np.zeros(0)
+        self.wall_time = 0.0
+
+    # -- state ---------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue bit-for-bit: nets, optimisers, buffer, RNGs, env."""
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "step": self.step,
+            "episode": self.episode,
+            "episode_return": self.episode_return,
+            "episode_terms": dict(self.episode_terms),
+            "last_episode": dict(self.last_episode),
+            "last_eval": dict(self.last_eval),
+            "evaluations": list(self.evaluations),
+            "obs": self.obs.copy(),
+            "wall_time": self.wall_time,
+            "agent": self.agent.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "noise": self.noise.state_dict(),
+            "env": self.env.get_state(),
+            "rng": {
+                "numpy": self.rng.bit_generator.state,
+                "torch": torch.get_rng_state(),
+                "python": random.getstate(),
+            },
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.step = int(state["step"])
+        self.episode = int(state["episode"])
+        self.episode_return = float(state["episode_return"])
+        self.episode_terms = dict(state["episode_terms"])
+        self.last_episode = dict(state["last_episode"])
+        self.last_eval = dict(state["last_eval"])
+        self.evaluations = list(state["evaluations"])
+        self.obs = np.asarray(state["obs"], dtype=np.float32)
+        self.wall_time = float(state["wall_time"])
+        self.agent.load_state_dict(state["agent"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.noise.load_state_dict(state["noise"])
+        self.env.set_state(state["env"])
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        torch.set_rng_state(state["rng"]["torch"])
+        random.setstate(state["rng"]["python"])
+
+    def save(self) -> None:
+        save_checkpoint(self.state_dict(), self.ckpt_path)
+
+    def try_resume(self) -> bool:
+        """Load ``checkpoints/last.pt`` if it exists; True if a run was resumed."""
+        if not self.ckpt_path.exists():
+            return False
+        self.load_state_dict(load_checkpoint(self.ckpt_path))
+        return True
+
+    # -- loop ----------------------------------------------------------------------------
+
+    def _select_action(self) -> np.ndarray:
+        act_dim = self.env.action_space.shape[0]
+        if self.step < self.s.learning_starts:
+            return self.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+        action = self.agent.act(self.obs) + self.noise.sample(self.rng)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def _due(self, interval: int) -> bool:
+        return interval > 0 and self.step % interval == 0
+
+    def train(self, logger: RunLogger) -> dict[str, Any]:
+        """Run until ``total_steps``; returns the final greedy evaluation's metrics."""
+        if self.step == 0:
+            self.obs, _ = self.env.reset(seed=self.seed)
+            self.noise.reset()
+        start = time.perf_counter() - self.wall_time
+        bar = tqdm(
+            total=self.s.total_steps,
+            initial=self.step,
+            disable=not self.s.progress,
+            unit="step",
+            dynamic_ncols=True,
+            mininterval=1.0,
+        )
+        steps_at_log, time_at_log = self.step, time.perf_counter()
+        while self.step < self.s.total_steps:
+            action = self._select_action()
+            next_obs, reward, terminated, truncated, info = self.env.step(action)
+            self.buffer.add(self.obs, action, reward, next_obs, terminated)
+            self.obs = next_obs
+            self.step += 1
+            self.noise.schedule.on_step()
+            self.episode_return += reward
+            for name, value in info["reward_terms"].items():
+                self.episode_terms[name] = self.episode_terms.get(name, 0.0) + value
+
+            if self.step > self.s.learning_starts and len(self.buffer) >= self.s.batch_size:
+                for _ in range(self.s.updates_per_step):
+                    self.learner_stats = self.agent.update(
+                        self.buffer.sample(self.s.batch_size, self.rng)
+                    )
+
+            if terminated or truncated:
+                self._end_episode(logger, info)
+
+            if self._due(self.s.log_interval):
+                now = time.perf_counter()
+                sps = (self.step - steps_at_log) / max(now - time_at_log, 1e-9)
+                steps_at_log, time_at_log = self.step, now
+                logger.scalars({f"losses/{k}": v for k, v in self.learner_stats.items()}, self.step)
+                logger.scalars(
+                    {"charts/sps": sps, "charts/noise_sigma": self.noise.schedule.sigma}, self.step
+                )
+                bar.set_postfix(self._postfix(sps), refresh=False)
+            if self._due(self.s.eval_interval) and self.step < self.s.total_steps:
+                self.evaluate(logger)
+            if self._due(self.s.checkpoint_interval) and self.step < self.s.total_steps:
+                self.wall_time = time.perf_counter() - start
+                self.save()
+            bar.update(1)
+        bar.close()
+        self.wall_time = time.perf_counter() - start
+        final = self.evaluate(logger)
+        self.save()
+        return final
+
+    def _postfix(self, sps: float) -> dict[str, str]:
+        post = {"sps": f"{sps:.0f}"}
+        if self.last_episode:
+            post["ret"] = f"{self.last_episode['return']:.0f}"
+        if self.last_eval:
+            post["pos_err"] = f"{self.last_eval['final_position_error']:.3f}"
+            post["ori_err"] = f"{self.last_eval['orientation_error_deg']:.1f}"
+        return post
+
+    def _end_episode(self, logger: RunLogger, info: dict[str, Any]) -> None:
+        self.episode += 1
+        self.last_episode = {
+            "return": self.episode_return,
+            "length": float(self.env.path.shape[0] - 1),
+            "final_position_error": float(info["distance"]),
+            "orientation_error_deg": abs(float(info["orientation_error_deg"])),
+            "collision": float(info["collision"]),
+            "out_of_map": float(info["out_of_map"]),
+        }
+        logger.scalars({f"train/{k}": v for k, v in self.last_episode.items()}, self.step)
+        logger.scalars({f"reward/{k}": v for k, v in self.episode_terms.items()}, self.step)
+        self.noise.schedule.on_episode_end()
+        self.noise.reset()
+        self.episode_return = 0.0
+        self.episode_terms = {}
+        self.obs, _ = self.env.reset()
+
+    def evaluate(self, logger: RunLogger) -> dict[str, Any]:
+        """One greedy episode (deterministic env and policy: one episode is the evaluation)."""
+        result: EpisodeResult = run_episode(self.eval_env, self.agent.act)
+        metrics = dict(result.metrics)
+        with torch.no_grad():
+            obs = torch.as_tensor(
+                self.eval_env.state_def.observe(self.eval_env.start, self.eval_env.target)
+            )
+            q0 = float(self.agent.critic(obs[None], self.agent.actor(obs[None]))[0, 0])
+        metrics["q_start"] = q0
+        numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
+        logger.scalars({f"eval/{k}": v for k, v in numeric.items()}, self.step)
+        logger.scalars({f"eval_reward/{k}": v for k, v in result.reward_terms.items()}, self.step)
+        if self.s.eval_images:
+            fig = episode_figure(
+                self.eval_env.world,
+                self.eval_env.start,
+                self.eval_env.target,
+                self.eval_env.d0,
+                result.path,
+                title=f"step {self.step}: pos err {metrics['final_position_error']:.3f} m, "
+                f"ori err {metrics['orientation_error_deg']:.1f} deg",
+            )
+            logger.figure("eval/trajectory", fig, self.step)
+        self.last_eval = metrics
+        self.last_path = result.path
+        self.evaluations.append({"step": self.step, **numeric})
+        if not math.isfinite(q0):
+            raise NonFiniteError(f"non-finite Q value at step {self.step}: {q0}")
+        return metrics
+
+    def write_evaluations(self, path: str | Path) -> None:
+        """All greedy evaluations so far as JSON lines."""
+        Path(path).write_text("".join(json.dumps(e) + "\n" for e in self.evaluations))

@@ -1,0 +1,54 @@
+"""Shared fixtures: compose the Hydra config the way ``python -m omniexp.run`` does."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from omniexp.config import register_resolvers
+
+ROOT = Path(__file__).resolve().parent.parent
+CONF = str(ROOT / "conf")
+
+#: Overrides that make a run take about a second.
+TINY = [
+    "trainer.total_steps=300",
+    "agent.learning_starts=100",
+    "trainer.eval_interval=150",
+    "trainer.checkpoint_interval=150",
+    "trainer.log_interval=50",
+    "trainer.progress=false",
+    "trainer.eval_images=false",
+    "env.max_episode_steps=100",
+]
+
+
+@pytest.fixture
+def compose_cfg() -> Callable[..., DictConfig]:
+    register_resolvers()
+
+    def _compose(*overrides: str) -> DictConfig:
+        with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+            return compose(config_name="config", overrides=list(overrides))
+
+    return _compose
+
+
+def run_cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m omniexp.run ARGS`` in a subprocess."""
+    env = {**os.environ, "HYDRA_FULL_ERROR": "0"}
+    return subprocess.run(
+        [sys.executable, "-m", "omniexp.run", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )

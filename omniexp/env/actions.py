@@ -1,4 +1,8 @@
-"""Action definitions: how the actor's output moves the robot during one step of dt."""
+"""Action definitions: how the actor's output moves the robot during one step of dt.
+
+A pose here is a tuple of floats (x [m], y [m], theta [rad]); the env keeps its single-robot
+state as floats because numpy's per-call overhead dominates at N = 1.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +11,36 @@ import math
 import numpy as np
 from gymnasium import spaces
 
-from omniexp.sim.kinematics import Kinematics, integrate_body_velocity
+from omniexp.sim.kinematics import Kinematics
+
+Pose = tuple[float, float, float]
+Wheels = tuple[float, float, float]
+
+
+def action_values(action: np.ndarray, dim: int) -> list[float]:
+    """The ``dim`` entries of ``action`` as floats; raises ValueError on a wrong size or NaN."""
+    if type(action) is not np.ndarray:
+        action = np.asarray(action, dtype=float)
+    values: list[float] = action.ravel().tolist()
+    if len(values) != dim:
+        raise ValueError(f"action: must have {dim} entries, got shape {np.shape(action)}")
+    for v in values:
+        if v != v:
+            raise ValueError(f"action: must not be NaN, got {values}")
+    return values
+
+
+def _unit(v: float) -> float:
+    """Clip to [-1, 1] (the normalised action box); infinities saturate."""
+    return 1.0 if v > 1.0 else -1.0 if v < -1.0 else float(v)
 
 
 class ActionDefinition:
     """Base class: declares the action space and applies an action to a pose.
 
     Every action space is the normalised box [-1, 1]^n (gymnasium's and SB3's checkers ask
-    for it); each definition scales it to physical units itself.
+    for it); each definition scales it to physical units itself. Out-of-box entries are
+    clipped to the box; a NaN entry or a wrong size raises ValueError.
     """
 
     dim: int = 0
@@ -24,9 +50,9 @@ class ActionDefinition:
         return spaces.Box(-1.0, 1.0, shape=(self.dim,), dtype=np.float32)
 
     def apply(
-        self, pose: np.ndarray, action: np.ndarray, kinematics: Kinematics, dt: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Next pose (3,) and the equivalent wheel speeds (3,) [rad/s] for ``action``."""
+        self, pose: Pose, action: np.ndarray, kinematics: Kinematics, dt: float
+    ) -> tuple[Pose, Wheels]:
+        """Next pose and the equivalent wheel speeds [rad/s] for ``action`` over ``dt`` s."""
         raise NotImplementedError
 
     def max_step_length(self, kinematics: Kinematics, dt: float) -> float:
@@ -44,10 +70,12 @@ class WheelSpeeds(ActionDefinition):
     dim = 3
 
     def apply(
-        self, pose: np.ndarray, action: np.ndarray, kinematics: Kinematics, dt: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        wheels = kinematics.wheel_limit * np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-        return integrate_body_velocity(pose, kinematics.forward(wheels), dt), wheels
+        self, pose: Pose, action: np.ndarray, kinematics: Kinematics, dt: float
+    ) -> tuple[Pose, Wheels]:
+        a1, a2, a3 = action_values(action, 3)
+        lim = kinematics.wheel_limit
+        wheels = (lim * _unit(a1), lim * _unit(a2), lim * _unit(a3))
+        return kinematics.step_one(pose, wheels, dt), wheels
 
     def max_step_length(self, kinematics: Kinematics, dt: float) -> float:
         return kinematics.max_step_length(dt)
@@ -65,17 +93,20 @@ class Heading(ActionDefinition):
         self.step_length = float(step_length)
 
     def apply(
-        self, pose: np.ndarray, action: np.ndarray, kinematics: Kinematics, dt: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        phi = math.pi * float(np.clip(np.asarray(action, dtype=float).reshape(-1)[0], -1.0, 1.0))
+        self, pose: Pose, action: np.ndarray, kinematics: Kinematics, dt: float
+    ) -> tuple[Pose, Wheels]:
+        phi = math.pi * _unit(action_values(action, 1)[0])
         d = self.step_length
-        new_pose = np.array([pose[0] + d * math.cos(phi), pose[1] + d * math.sin(phi), pose[2]])
+        x, y, theta = pose
+        dx, dy = d * math.cos(phi), d * math.sin(phi)
         # The wheel speeds that realise this displacement in dt (they may exceed the limit:
         # the jump the paper criticises in the previous method).
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        vx_world, vy_world = d * math.cos(phi) / dt, d * math.sin(phi) / dt
-        body = np.array([c * vx_world + s * vy_world, -s * vx_world + c * vy_world, 0.0])
-        return new_pose, kinematics.inverse(body)
+        c, s = math.cos(theta), math.sin(theta)
+        vx_world, vy_world = dx / dt, dy / dt
+        wheels = kinematics.inverse_one(
+            c * vx_world + s * vy_world, -s * vx_world + c * vy_world, 0.0
+        )
+        return (x + dx, y + dy, theta), wheels
 
     def max_step_length(self, kinematics: Kinematics, dt: float) -> float:
         return self.step_length

@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from omniexp.env.actions import ActionDefinition, WheelSpeeds
+from omniexp.env.actions import ActionDefinition, Pose, WheelSpeeds
 from omniexp.env.rewards import (
     CollisionPenalty,
     DistancePenalty,
@@ -62,66 +62,104 @@ def _wrap(angle: float) -> float:
 class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     """Pose control of a 3-wheeled omnidirectional robot (Kim et al., paper section 3).
 
-    The robot starts at ``start`` and must reach ``target`` = (x, y, theta) on a
-    ``width`` x ``height`` map with circular obstacles, without touching them or a wall.
+    The robot, a disc of radius L (the kinematics' body radius), starts at ``start`` and must
+    reach ``target`` = (x, y, theta) on a ``width`` x ``height`` map with circular obstacles,
+    without touching them or a wall. The map spans [0, width] x [0, height] metres.
 
     ## Observation space
 
-    Set by the state definition (``state`` config group), float32:
+    Set by the state definition (``state`` config group), a float32 ``Box``. Angles are wrapped
+    to [-pi, pi); positions are clipped to the map grown by 1 m. With ``normalize=true`` every
+    entry is mapped affinely from these bounds to [-1, 1]. Obstacles are never observed (Eq. 5).
 
-    | state           | vector                                              |
-    |-----------------|-----------------------------------------------------|
-    | ``xy``          | (x, y) [m] — the previous method [16]               |
-    | ``pose``        | (x, y [m], wrap(theta) [rad]) — the paper, Eq. 5    |
-    | ``pose_sincos`` | (x, y, sin theta, cos theta)                        |
-    | ``goal_relative`` | (target offset in robot frame [m] ×2, wrap(theta_t − theta), x, y) |
-
-    Positions are clipped to the map grown by 1 m; with ``normalize`` every entry is in [-1, 1].
+    | state             | entries                                          | bounds (raw)        |
+    |-------------------|--------------------------------------------------|---------------------|
+    | ``xy``            | x, y [m] — the previous method [16], Eq. 3       | [-1, W+1] x [-1, H+1] |
+    | ``pose``          | x, y [m], wrap(theta) [rad] — the paper, Eq. 5   | ... and [-pi, pi]   |
+    | ``pose_sincos``   | x, y [m], sin theta, cos theta                   | ... and [-1, 1]^2   |
+    | ``goal_relative`` | target offset in the robot frame dx_b, dy_b [m], | +-(diagonal + 1),   |
+    |                   | wrap(theta_t - theta) [rad], x, y [m]            | [-pi, pi], map + 1  |
 
     ## Action space
 
-    | action          | vector                                          | effect               |
-    |-----------------|-------------------------------------------------|----------------------|
-    | ``wheel_speeds``| a in [−1, 1]³: wheel speeds 5π·a rad/s          | Eq. 1 then Eq. 7     |
-    | ``heading``     | a in [−1, 1]: heading φ = π·a rad               | Eq. 4, fixed step d  |
+    Set by the action definition (``action`` config group), a float32 ``Box`` in [-1, 1]^n
+    (gymnasium's and SB3's checkers ask for a normalised box). Entries outside the box are
+    clipped to it; a NaN entry or a wrong size raises ValueError.
 
-    Both are normalised (gymnasium's and SB3's checkers ask for [−1, 1]); a tanh actor then
-    computes the paper's 5π·tanh wheel speeds exactly.
+    | action           | a                 | effect during one step of ``dt``                  |
+    |------------------|-------------------|---------------------------------------------------|
+    | ``wheel_speeds`` | [-1, 1]^3         | wheel speeds w_i = wheel_limit * a_i (5 pi rad/s  |
+    |                  |                   | by default), body velocity by Eq. 1, pose by Eq. 7 |
+    | ``heading``      | [-1, 1]           | heading phi = pi * a [rad]; x, y move a fixed step |
+    |                  |                   | d along phi (Eq. 4), theta is kept                |
+
+    A tanh actor thus computes the paper's 5 pi tanh wheel speeds exactly (Table 1).
 
     ## Reward
 
-    The sum of the configured terms (Eq. 8–9, Table 4), times ``reward_scale``:
+    The sum of the configured terms (Eq. 8-9, Table 4), times ``reward_scale``. d is the
+    distance [m] from the robot centre to the target after the step, theta_i its orientation:
 
-    | term                | value                                   |
-    |---------------------|-----------------------------------------|
-    | collision (R1)      | −1000 on the colliding step             |
-    | out_of_map (R2)     | −1000 on the step that leaves the map   |
-    | target_region (R3)  | min(k3/d, 1000) while d ≤ d0            |
-    | orientation (R4)    | −k4·|wrap(θt − θ)|                      |
-    | orientation_change (R5) | −k5·|wrap(θi − θi−1)|               |
-    | distance (R6)       | −k6·d                                   |
+    | term (config name)          | value per step                                         |
+    |-----------------------------|--------------------------------------------------------|
+    | ``collision`` (R1)          | r1 = -1000 if the step touched an obstacle, else 0     |
+    | ``out_of_map`` (R2)         | r2 = -1000 if the robot's disc crossed a wall, else 0  |
+    | ``target_region`` (R3)      | min(k3 / d, cap) while d <= d0, else 0; k3 = 10, cap = 1000 |
+    | ``orientation`` (R4)        | -k4 * abs(wrap(theta_t - theta_i)), k4 = 5             |
+    | ``orientation_change`` (R5) | -k5 * abs(wrap(theta_i - theta_(i-1))), k5 = 20        |
+    | ``distance`` (R6)           | -k6 * d, k6 = 3                                        |
+    | ``progress`` (optional)     | k * (d_prev - gamma * d), not in the paper             |
+
+    The default (no ``rewards`` given) is R1-R6 with Table 4's values.
+
+    ## Starting state
+
+    ``reset`` puts the robot at ``start`` (default (2, 2, 0 deg), section 4.1); ``options``
+    may set new ``start`` / ``target`` poses as (x [m], y [m], theta [deg]). The layout stays.
 
     ## Episode end
 
-    | reason                                               | kind       |
-    |------------------------------------------------------|------------|
-    | collision, out of map                                | terminated |
-    | ``target_region``: d ≤ d0                            | terminated |
-    | ``distance_increase``: d grows after entering d0     | terminated |
-    | ``max_episode_steps`` reached                        | truncated  |
+    | rule (config name)      | fires when                                        | kind       |
+    |-------------------------|---------------------------------------------------|------------|
+    | ``collision``           | the step's swept disc touched an obstacle         | terminated |
+    | ``out_of_map``          | the robot's disc crosses a wall                   | terminated |
+    | ``target_region``       | d <= d0 (the previous method)                     | terminated |
+    | ``distance_increase``   | d grows after d <= d0 was reached (the paper)     | terminated |
+    | ``pose_reached``        | d and abs(orientation error) within tolerances    | terminated |
+    | ``max_episode_steps``   | the step count reaches the limit, no rule fired   | truncated  |
+
+    The default (no ``terminations`` given) is collision, out_of_map, distance_increase.
+    Collision is checked on the straight segment the centre travels in a step, so no step
+    passes through an obstacle unseen; the map is convex, so the walls are checked at the
+    end point.
 
     ## Info
 
-    ``reward_terms`` (per-term rewards, unscaled), ``distance`` [m], ``orientation_error_deg``
-    (wrapped), ``collision``, ``out_of_map``, ``in_region``, ``region_entered``,
-    ``wheel_speeds`` [rad/s], ``pose``, ``termination`` (names of the rules that fired).
+    | key                     | meaning                                                   |
+    |-------------------------|-----------------------------------------------------------|
+    | ``reward_terms``        | dict term name -> its reward this step (before scaling)   |
+    | ``distance``            | d [m]                                                     |
+    | ``orientation_error_deg`` | wrap(theta_t - theta) [deg], in [-180, 180)             |
+    | ``collision``, ``out_of_map`` | the flags of this step                              |
+    | ``in_region``           | d <= d0 after this step                                   |
+    | ``region_entered``      | d <= d0 at some point of the episode so far               |
+    | ``wheel_speeds``        | the applied wheel speeds [rad/s], shape (3,)              |
+    | ``pose``                | (x, y, theta) after the step, theta unwrapped             |
+    | ``termination``         | list of the names of the rules that fired                 |
+
+    ``reset`` returns ``distance``, ``orientation_error_deg`` and ``pose``.
 
     ## Arguments
 
-    Geometry and physics: ``kinematics`` (a :class:`Kinematics`), ``dt`` [s], map
-    ``width``/``height`` [m], ``start``/``target`` as (x [m], y [m], theta [deg]), ``d0`` [m],
-    obstacles either ``obstacles`` (explicit (K, 3) list of x, y, radius) or sampled from
-    ``obstacle_count``, ``obstacle_diameter_range``, ``layout_seed``, ``clearance``.
+    ``kinematics`` (a :class:`Kinematics`, default paper variant, R = 0.04 m, L = 0.125 m),
+    ``state`` / ``action`` (definitions, default ``pose`` / ``wheel_speeds``), ``rewards`` /
+    ``terminations`` (dicts name -> term / rule), ``reward_scale`` (> 0), ``dt`` [s] (> 0),
+    map ``width`` / ``height`` [m], ``start`` / ``target`` as (x [m], y [m], theta [deg])
+    inside the map and outside every obstacle, ``d0`` [m] (> 0), ``max_episode_steps``
+    (>= 1), obstacles either ``obstacles`` (explicit list of (x, y, radius) [m]) or sampled
+    from ``obstacle_count``, ``obstacle_diameter_range`` [m], ``layout_seed`` and
+    ``clearance`` [m] (free space kept around start and target beyond L); ``render_mode``
+    (None or ``"rgb_array"``). Bad values raise ValueError naming the config key.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012
@@ -186,9 +224,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         else:
             layout = np.asarray(obstacles, dtype=float).reshape(-1, 3)
         self.world = World(width=width, height=height, obstacles=layout, robot_radius=robot_radius)
-        for key, pose in (("start", self.start), ("target", self.target)):
-            if self.world.obstacle_clearance(pose[None, :2])[0] <= 0:
-                raise ValueError(f"env.{key}: {pose[:2].tolist()} lies inside an obstacle")
+        self._check_free("start", self.start)
+        self._check_free("target", self.target)
 
         self.state_def = state or PoseState()
         self.action_def = action or WheelSpeeds()
@@ -197,10 +234,11 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = self.state_def.bind(self.world)
         self.action_space = self.action_def.space(self.kinematics)
 
-        self._pose = self.start.copy()
+        self._pose: Pose = (float(self.start[0]), float(self.start[1]), float(self.start[2]))
+        self._pose_array = np.array(self._pose)
         self._steps = 0
         self._region_entered = False
-        self._path: list[np.ndarray] = []
+        self._path: list[Pose] = [self._pose]
 
     @staticmethod
     def _pose_from_config(
@@ -212,6 +250,21 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         if not (0 < x < width and 0 < y < height):
             raise ValueError(f"env.{key}: ({x}, {y}) lies outside the {width}x{height} map")
         return np.array([x, y, math.radians(theta_deg)])
+
+    @property
+    def target(self) -> np.ndarray:
+        """Target pose (x [m], y [m], theta [rad]), shape (3,)."""
+        return self._target
+
+    @target.setter
+    def target(self, value: np.ndarray) -> None:
+        self._target = np.array(value, dtype=float).reshape(3)
+        self._target_floats: Pose = tuple(self._target.tolist())  # type: ignore[assignment]
+
+    def _set_pose(self, pose: Pose) -> None:
+        self._pose = pose
+        self._pose_array = np.array(pose)
+        self._pose_array.flags.writeable = False
 
     # -- gymnasium API -----------------------------------------------------------------
 
@@ -227,36 +280,44 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
                     pose = self._pose_from_config(
                         key, options[key], self.world.width, self.world.height
                     )
+                    self._check_free(key, pose)
                     setattr(self, key, pose)
-        self._pose = self.start.copy()
+        x, y, theta = (float(v) for v in self.start)
+        self._set_pose((x, y, theta))
         self._steps = 0
-        distance = self._distance(self._pose)
+        tx, ty, ttheta = self._target_floats
+        distance = math.hypot(x - tx, y - ty)
         self._region_entered = distance <= self.d0
-        self._path = [self._pose.copy()]
+        self._path = [self._pose]
         info = {
             "distance": distance,
-            "orientation_error_deg": math.degrees(_wrap(self.target[2] - self._pose[2])),
-            "pose": self._pose.copy(),
+            "orientation_error_deg": math.degrees(_wrap(ttheta - theta)),
+            "pose": np.array(self._pose),
         }
-        return self.state_def.observe(self._pose, self.target), info
+        return self.state_def.observe_floats(x, y, theta, self._target_floats), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        prev_pose = self._pose
-        new_pose, wheels = self.action_def.apply(prev_pose, action, self.kinematics, self.dt)
+        prev = self._pose
+        prev_array = self._pose_array
+        pose, wheel_tuple = self.action_def.apply(prev, action, self.kinematics, self.dt)
+        x, y, theta = pose
+        tx, ty, ttheta = self._target_floats
         self._steps += 1
-        collided = bool(self.world.swept_collision(prev_pose[None, :2], new_pose[None, :2])[0])
-        out_of_map = bool(self.world.out_of_map(new_pose[None, :2])[0])
-        prev_distance = self._distance(prev_pose)
-        distance = self._distance(new_pose)
+        collided = self.world.collides_one(prev[0], prev[1], x, y)
+        out_of_map = self.world.out_of_map_one(x, y)
+        distance = math.hypot(x - tx, y - ty)
         in_region = distance <= self.d0
+        self._set_pose(pose)
+        wheels = np.array(wheel_tuple)
+        orientation_error = _wrap(ttheta - theta)
         t = Transition(
-            prev_pose=prev_pose,
-            pose=new_pose,
-            target=self.target,
-            prev_distance=prev_distance,
+            prev_pose=prev_array,
+            pose=self._pose_array,
+            target=self._target,
+            prev_distance=math.hypot(prev[0] - tx, prev[1] - ty),
             distance=distance,
-            orientation_error=_wrap(self.target[2] - new_pose[2]),
-            orientation_change=_wrap(new_pose[2] - prev_pose[2]),
+            orientation_error=orientation_error,
+            orientation_change=_wrap(theta - prev[2]),
             collided=collided,
             out_of_map=out_of_map,
             in_region=in_region,
@@ -270,73 +331,71 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         terminated = bool(fired)
         truncated = not terminated and self._steps >= self.max_episode_steps
         self._region_entered = self._region_entered or in_region
-        self._pose = new_pose
-        self._path.append(new_pose.copy())
+        self._path.append(pose)
         info = {
             "reward_terms": terms,
             "distance": distance,
-            "orientation_error_deg": math.degrees(t.orientation_error),
+            "orientation_error_deg": math.degrees(orientation_error),
             "collision": collided,
             "out_of_map": out_of_map,
             "in_region": in_region,
             "region_entered": self._region_entered,
             "wheel_speeds": wheels,
-            "pose": new_pose.copy(),
+            "pose": self._pose_array,
             "termination": fired,
         }
-        return (
-            self.state_def.observe(new_pose, self.target),
-            float(reward),
-            terminated,
-            truncated,
-            info,
-        )
+        obs = self.state_def.observe_floats(x, y, theta, self._target_floats)
+        return obs, float(reward), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
-        """An RGB array (H, W, 3) of the map, obstacles, target and the path so far."""
+        """An RGB array (H, W, 3) uint8 of the map, obstacles, target and the path so far."""
         if self.render_mode != "rgb_array":
             return None
         from omniexp.env.render import render_rgb
 
-        return render_rgb(self.world, self.start, self.target, self.d0, np.array(self._path))
+        return render_rgb(self.world, self.start, self.target, self.d0, self.path)
 
     # -- checkpointing -----------------------------------------------------------------
 
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue the current episode exactly (for checkpoints)."""
         return {
-            "pose": self._pose.copy(),
+            "pose": np.array(self._pose),
             "steps": self._steps,
             "region_entered": self._region_entered,
-            "path": np.array(self._path),
+            "path": self.path,
             "start": self.start.copy(),
             "target": self.target.copy(),
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Inverse of :meth:`get_state`."""
-        self._pose = np.asarray(state["pose"], dtype=float).copy()
+        x, y, theta = np.asarray(state["pose"], dtype=float).reshape(3).tolist()
+        self._set_pose((x, y, theta))
         self._steps = int(state["steps"])
         self._region_entered = bool(state["region_entered"])
-        self._path = [p.copy() for p in np.asarray(state["path"], dtype=float)]
+        path = np.asarray(state["path"], dtype=float).reshape(-1, 3)
+        self._path = [(px, py, pt) for px, py, pt in path.tolist()]
         self.start = np.asarray(state["start"], dtype=float).copy()
-        self.target = np.asarray(state["target"], dtype=float).copy()
+        self.target = np.asarray(state["target"], dtype=float)
 
     def observe(self) -> np.ndarray:
         """The observation of the current pose."""
-        return self.state_def.observe(self._pose, self.target)
+        x, y, theta = self._pose
+        return self.state_def.observe_floats(x, y, theta, self._target_floats)
 
     # -- helpers -----------------------------------------------------------------------
 
-    def _distance(self, pose: np.ndarray) -> float:
-        return math.hypot(pose[0] - self.target[0], pose[1] - self.target[1])
+    def _check_free(self, key: str, pose: np.ndarray) -> None:
+        if self.world.obstacle_clearance(pose[None, :2])[0] <= 0:
+            raise ValueError(f"env.{key}: {pose[:2].tolist()} lies inside an obstacle")
 
     @property
     def pose(self) -> np.ndarray:
         """Current pose (x [m], y [m], theta [rad], unwrapped), a copy."""
-        return self._pose.copy()
+        return np.array(self._pose)
 
     @property
     def path(self) -> np.ndarray:
         """Poses visited in this episode, shape (T + 1, 3)."""
-        return np.array(self._path)
+        return np.array(self._path, dtype=float).reshape(-1, 3)

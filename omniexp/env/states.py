@@ -11,6 +11,7 @@ and angles by pi, so the networks see inputs of order 1.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from gymnasium import spaces
@@ -22,7 +23,11 @@ POSITION_MARGIN = 1.0
 
 
 class StateDefinition:
-    """Base class. Subclasses set ``names`` and implement :meth:`_raw` and :meth:`_bounds`."""
+    """Base class. Subclasses set ``names`` and implement :meth:`_raw` and :meth:`_bounds`.
+
+    :meth:`_raw` works on floats (the env's single-robot step is scalar Python); the result
+    is shifted and scaled (``normalize``), clipped to the space and cast to float32.
+    """
 
     names: tuple[str, ...] = ()
 
@@ -32,6 +37,19 @@ class StateDefinition:
         self._high = np.ones(self.dim, dtype=np.float32)
         self._offset = np.zeros(self.dim)
         self._scale = np.ones(self.dim)
+        self._set_affine()
+
+    def _set_affine(self) -> None:
+        """Per-entry (offset, scale, low, high) as floats, for :meth:`observe_floats`."""
+        self._affine = tuple(
+            zip(
+                self._offset.tolist(),
+                self._scale.tolist(),
+                self._low.astype(float).tolist(),
+                self._high.astype(float).tolist(),
+                strict=True,
+            )
+        )
 
     @property
     def dim(self) -> int:
@@ -46,14 +64,30 @@ class StateDefinition:
             self._scale = (high - low) / 2.0
             low, high = -np.ones(self.dim), np.ones(self.dim)
         self._low, self._high = low.astype(np.float32), high.astype(np.float32)
+        self._set_affine()
         return spaces.Box(self._low, self._high, dtype=np.float32)
 
-    def observe(self, pose: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Observation, float32 of shape (dim,)."""
-        raw = (self._raw(pose, target) - self._offset) / self._scale
-        return np.clip(raw, self._low, self._high).astype(np.float32)
+    def observe(self, pose: Sequence[float], target: Sequence[float]) -> np.ndarray:
+        """Observation, float32 of shape (dim,), of a pose and target (x, y, theta) each."""
+        x, y, theta = (float(v) for v in pose)
+        tx, ty, ttheta = (float(v) for v in target)
+        return self.observe_floats(x, y, theta, (tx, ty, ttheta))
 
-    def _raw(self, pose: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def observe_floats(
+        self, x: float, y: float, theta: float, target: tuple[float, float, float]
+    ) -> np.ndarray:
+        """:meth:`observe` with the pose as floats and the target as a tuple of floats."""
+        out = []
+        for v, (off, scale, low, high) in zip(
+            self._raw(x, y, theta, target), self._affine, strict=True
+        ):
+            v = (v - off) / scale
+            out.append(low if v < low else high if v > high else v)
+        return np.array(out, dtype=np.float32)
+
+    def _raw(
+        self, x: float, y: float, theta: float, target: tuple[float, float, float]
+    ) -> list[float]:
         raise NotImplementedError
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
@@ -74,8 +108,10 @@ class XYState(StateDefinition):
 
     names = ("x", "y")
 
-    def _raw(self, pose: np.ndarray, target: np.ndarray) -> np.ndarray:
-        return np.array([pose[0], pose[1]])
+    def _raw(
+        self, x: float, y: float, theta: float, target: tuple[float, float, float]
+    ) -> list[float]:
+        return [x, y]
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = _xy_bounds(world)
@@ -87,8 +123,10 @@ class PoseState(StateDefinition):
 
     names = ("x", "y", "theta")
 
-    def _raw(self, pose: np.ndarray, target: np.ndarray) -> np.ndarray:
-        return np.array([pose[0], pose[1], _wrap(pose[2])])
+    def _raw(
+        self, x: float, y: float, theta: float, target: tuple[float, float, float]
+    ) -> list[float]:
+        return [x, y, _wrap(theta)]
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = _xy_bounds(world)
@@ -100,8 +138,10 @@ class PoseSinCosState(StateDefinition):
 
     names = ("x", "y", "sin_theta", "cos_theta")
 
-    def _raw(self, pose: np.ndarray, target: np.ndarray) -> np.ndarray:
-        return np.array([pose[0], pose[1], math.sin(pose[2]), math.cos(pose[2])])
+    def _raw(
+        self, x: float, y: float, theta: float, target: tuple[float, float, float]
+    ) -> list[float]:
+        return [x, y, math.sin(theta), math.cos(theta)]
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = _xy_bounds(world)
@@ -114,12 +154,12 @@ class GoalRelativeState(StateDefinition):
 
     names = ("dx_body", "dy_body", "dtheta", "x", "y")
 
-    def _raw(self, pose: np.ndarray, target: np.ndarray) -> np.ndarray:
-        dx, dy = target[0] - pose[0], target[1] - pose[1]
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        return np.array(
-            [c * dx + s * dy, -s * dx + c * dy, _wrap(target[2] - pose[2]), pose[0], pose[1]]
-        )
+    def _raw(
+        self, x: float, y: float, theta: float, target: tuple[float, float, float]
+    ) -> list[float]:
+        dx, dy = target[0] - x, target[1] - y
+        c, s = math.cos(theta), math.sin(theta)
+        return [c * dx + s * dy, -s * dx + c * dy, _wrap(target[2] - theta), x, y]
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         reach = math.hypot(world.width, world.height) + POSITION_MARGIN

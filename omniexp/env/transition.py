@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Transition:
     """What one step did, in world units (m, rad). Poses are (x, y, theta), theta unwrapped.
 

@@ -20,10 +20,15 @@ Two forward models are offered:
 
 Either way the inverse kinematics (Eq. 2) is ``M^-1`` of the chosen forward model, so the
 controller and the simulator are always consistent.
+
+:meth:`Kinematics.step` is the one batched code path for N robots. The single-robot env step
+uses :meth:`Kinematics.step_one`, the same arithmetic on Python floats (numpy's per-call
+overhead dominates at N = 1); a test checks both agree.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -108,6 +113,10 @@ class Kinematics:
             )
         object.__setattr__(self, "_m", matrix)
         object.__setattr__(self, "_m_inv", np.linalg.inv(matrix))
+        object.__setattr__(self, "_m_rows", tuple(tuple(map(float, row)) for row in matrix))
+        object.__setattr__(
+            self, "_m_inv_rows", tuple(tuple(map(float, row)) for row in self._m_inv)
+        )
 
     @property
     def alphas(self) -> np.ndarray:
@@ -144,6 +153,32 @@ class Kinematics:
         """
         clipped = np.clip(wheel_speeds, -self.wheel_limit, self.wheel_limit)
         return integrate_body_velocity(pose, self.forward(clipped), dt)
+
+    def inverse_one(self, vx: float, vy: float, omega: float) -> tuple[float, float, float]:
+        """:meth:`inverse` for one robot on floats: wheel speeds [rad/s] for a body velocity."""
+        (a, b, c), (d, e, f), (g, h, i) = self._m_inv_rows  # type: ignore[attr-defined]
+        return (
+            a * vx + b * vy + c * omega,
+            d * vx + e * vy + f * omega,
+            g * vx + h * vy + i * omega,
+        )
+
+    def step_one(
+        self, pose: tuple[float, float, float], wheels: tuple[float, float, float], dt: float
+    ) -> tuple[float, float, float]:
+        """:meth:`step` for one robot on floats: new (x, y, theta) from wheel speeds [rad/s]."""
+        lim = self.wheel_limit
+        w1, w2, w3 = wheels
+        w1 = lim if w1 > lim else -lim if w1 < -lim else w1
+        w2 = lim if w2 > lim else -lim if w2 < -lim else w2
+        w3 = lim if w3 > lim else -lim if w3 < -lim else w3
+        (a, b, c), (d, e, f), (g, h, i) = self._m_rows  # type: ignore[attr-defined]
+        vx = a * w1 + b * w2 + c * w3
+        vy = d * w1 + e * w2 + f * w3
+        omega = g * w1 + h * w2 + i * w3
+        x, y, theta = pose
+        cos, sin = math.cos(theta), math.sin(theta)
+        return (x + (vx * cos - vy * sin) * dt, y + (vx * sin + vy * cos) * dt, theta + omega * dt)
 
 
 def integrate_body_velocity(pose: np.ndarray, body_velocity: np.ndarray, dt: float) -> np.ndarray:

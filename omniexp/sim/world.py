@@ -7,11 +7,15 @@ collides when its disc overlaps an obstacle and leaves the map when its disc cro
 Collision is checked along the straight segment a step travels (Eq. 7 translates along a
 straight line during a step), so no step, however fast, passes through an obstacle unseen.
 The map is convex, so checking the end point suffices for the walls.
+
+The batched methods take point arrays (N, 2); :meth:`World.collides_one` and
+:meth:`World.out_of_map_one` are the same tests on floats for the single-robot env step.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,6 +54,8 @@ class World:
         if (obstacles[:, 2] <= 0).any():
             raise LayoutError("env.world.obstacles: every obstacle radius must be > 0")
         object.__setattr__(self, "obstacles", obstacles)
+        reach = [(float(x), float(y), float(r) + self.robot_radius) for x, y, r in obstacles]
+        object.__setattr__(self, "_reach", tuple(reach))
 
     def contains(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Whether points (N, 2) lie inside the map shrunk by ``margin`` [m]; shape (N,)."""
@@ -84,6 +90,23 @@ class World:
         closest = seg * t[..., None]
         dist = np.linalg.norm(rel - closest, axis=-1)
         return (dist < self.obstacles[:, 2] + self.robot_radius).any(axis=-1)  # type: ignore[no-any-return]
+
+    def collides_one(self, x0: float, y0: float, x1: float, y1: float) -> bool:
+        """:meth:`swept_collision` for one segment (x0, y0) -> (x1, y1) on floats."""
+        sx, sy = x1 - x0, y1 - y0
+        seg_len2 = sx * sx + sy * sy
+        for ox, oy, reach in self._reach:  # type: ignore[attr-defined]
+            rx, ry = ox - x0, oy - y0
+            t = (rx * sx + ry * sy) / seg_len2 if seg_len2 > 0 else 0.0
+            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            if math.hypot(rx - t * sx, ry - t * sy) < reach:
+                return True
+        return False
+
+    def out_of_map_one(self, x: float, y: float) -> bool:
+        """:meth:`out_of_map` for one robot centre (x, y) on floats."""
+        m = self.robot_radius
+        return not (m <= x <= self.width - m and m <= y <= self.height - m)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (what ``layout.json`` holds)."""

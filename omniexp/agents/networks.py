@@ -60,7 +60,7 @@ class Actor(nn.Module):
         self.net = mlp(obs_dim, hidden, act_dim, activation, "tanh", key="network.actor")
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)  # type: ignore[no-any-return]
+        return self.net(obs)
 
 
 class Critic(nn.Module):
@@ -80,4 +80,4 @@ class Critic(nn.Module):
         self.net = mlp(obs_dim + act_dim, hidden, 1, activation, "identity", key="network.critic")
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, action], dim=-1))  # type: ignore[no-any-return]
+        return self.net(torch.cat([obs, action], dim=-1))

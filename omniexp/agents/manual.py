@@ -1,0 +1,201 @@
+"""Hand-written forward and backward passes for the DDPG/TD3 learner (``backend: manual``).
+
+One eager autograd op costs several microseconds here, and a DDPG update on the paper's small
+networks is mostly op overhead, not arithmetic. This module computes the same update without
+autograd: it calls the same aten kernels autograd runs for ``nn.Linear`` + activation layers
+(``addmm`` forward; ``mm(grad.t(), x)``, ``sum(grad, 0)``, ``mm(grad, W)`` and the activation's
+``*_backward`` kernel backward) in the same order, so the numbers are bit-for-bit those of the
+autograd path (``tests/test_speed_equivalence.py`` checks it).
+
+Each network's parameters live in one contiguous float32 vector (:class:`FlatParams`); the
+module's ``nn.Parameter`` objects become views into it, so the modules, their ``state_dict``
+and anything that calls them keep working. Adam (:class:`FlatAdam`) and the soft target update
+then run as a handful of elementwise ops over the whole vector.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+aten = torch.ops.aten
+
+
+class FlatParams:
+    """All parameters of ``module`` in one vector ``data`` (P,), gradients in ``grad`` (P,).
+
+    The module's parameters are re-pointed at views of ``data``; their ``.grad`` at views of
+    ``grad``. ``views`` lists (param, grad) view pairs in ``module.parameters()`` order.
+    """
+
+    def __init__(self, module: nn.Module) -> None:
+        params = list(module.parameters())
+        total = sum(p.numel() for p in params)
+        self.data = torch.zeros(total)
+        self.grad = torch.zeros(total)
+        self.views: list[tuple[Tensor, Tensor]] = []
+        offset = 0
+        for p in params:
+            n = p.numel()
+            value = self.data[offset : offset + n].view_as(p)
+            value.copy_(p.detach())
+            p.data = value
+            p.grad = self.grad[offset : offset + n].view_as(p)
+            self.views.append((value, p.grad))
+            offset += n
+        self.params = params
+
+
+Activation = tuple[Callable[[Tensor], Tensor], Callable[[Tensor, Tensor, Tensor], Tensor]]
+
+
+def _identity_backward(grad: Tensor, z: Tensor, h: Tensor) -> Tensor:
+    return grad
+
+
+#: forward f(z) -> h and backward (grad_h, z, h) -> grad_z, as autograd computes them.
+ACTIVATIONS: dict[type[nn.Module], Activation] = {
+    nn.Tanh: (torch.tanh, lambda g, z, h: aten.tanh_backward(g, h)),
+    nn.ReLU: (torch.relu, lambda g, z, h: aten.threshold_backward(g, h, 0)),
+    nn.ELU: (nn.functional.elu, lambda g, z, h: aten.elu_backward(g, 1.0, 1, 1, False, z)),
+    nn.SiLU: (nn.functional.silu, lambda g, z, h: aten.silu_backward(g, z)),
+    nn.Identity: (lambda z: z, _identity_backward),
+}
+
+
+@dataclass
+class _Layer:
+    weight: Tensor  # (out, in), a view into FlatParams.data
+    bias: Tensor  # (out,)
+    grad_weight: Tensor
+    grad_bias: Tensor
+    act: Activation
+
+
+class MLPKernel:
+    """Forward / backward of an ``nn.Sequential`` of ``Linear``, activation pairs.
+
+    The kernel reads the layers' current weights (views, no copies) and writes weight
+    gradients into the layers' ``.grad`` views. Shapes: input (B, in), output (B, out).
+    """
+
+    def __init__(self, net: nn.Sequential) -> None:
+        mods = list(net)
+        if len(mods) % 2 or not all(isinstance(m, nn.Linear) for m in mods[::2]):
+            raise ValueError("manual backend: expected Linear, activation pairs")
+        self.layers: list[_Layer] = []
+        for lin, act in zip(mods[::2], mods[1::2], strict=True):
+            if type(act) not in ACTIVATIONS:
+                raise ValueError(f"manual backend: unsupported activation {type(act).__name__}")
+            assert isinstance(lin, nn.Linear) and lin.bias is not None
+            assert lin.weight.grad is not None and lin.bias.grad is not None
+            self.layers.append(
+                _Layer(
+                    lin.weight.detach(),
+                    lin.bias.detach(),
+                    lin.weight.grad,
+                    lin.bias.grad,
+                    ACTIVATIONS[type(act)],
+                )
+            )
+
+    def forward(self, x: Tensor) -> tuple[Tensor, list[Tensor]]:
+        """Output (B, out) and the cache [x, z1, h1, z2, h2, ...] for :meth:`backward`."""
+        cache = [x]
+        for layer in self.layers:
+            z = torch.addmm(layer.bias, x, layer.weight.t())
+            x = layer.act[0](z)
+            cache += [z, x]
+        return x, cache
+
+    def predict(self, x: Tensor) -> Tensor:
+        """Output only (no cache)."""
+        for layer in self.layers:
+            x = layer.act[0](torch.addmm(layer.bias, x, layer.weight.t()))
+        return x
+
+    def backward(
+        self, cache: list[Tensor], grad: Tensor, *, params: bool = True, inputs: bool = False
+    ) -> Tensor | None:
+        """Back-propagate ``grad`` (B, out). With ``params``, writes dL/dW and dL/db into the
+        ``.grad`` views (overwriting them); with ``inputs``, returns dL/dx (B, in)."""
+        for i in range(len(self.layers) - 1, -1, -1):
+            layer = self.layers[i]
+            grad = layer.act[1](grad, cache[2 * i + 1], cache[2 * i + 2])
+            if params:
+                torch.mm(grad.t(), cache[2 * i], out=layer.grad_weight)
+                torch.sum(grad, 0, out=layer.grad_bias)
+            if i > 0 or inputs:
+                grad = torch.mm(grad, layer.weight)
+        return grad if inputs else None
+
+
+class FlatAdam:
+    """``torch.optim.Adam``'s single-tensor update over a :class:`FlatParams` vector.
+
+    Reads lr, betas and eps from ``optimizer.param_groups[0]`` at every step and keeps its
+    moments as views in ``optimizer.state`` (torch's layout), so ``optimizer.state_dict()``
+    is a normal Adam checkpoint. Weight decay, amsgrad and maximize are not supported.
+    """
+
+    def __init__(self, flat: FlatParams, optimizer: torch.optim.Adam) -> None:
+        group = optimizer.param_groups[0]
+        if len(optimizer.param_groups) != 1 or group["weight_decay"] or group["amsgrad"]:
+            raise ValueError("manual backend: Adam with one group, no weight decay, no amsgrad")
+        if group["maximize"]:
+            raise ValueError("manual backend: Adam with maximize=False only")
+        self.flat, self.optimizer = flat, optimizer
+        self.exp_avg = torch.zeros_like(flat.data)
+        self.exp_avg_sq = torch.zeros_like(flat.data)
+        self.steps = 0
+        self._bind()
+
+    def _bind(self) -> None:
+        """Point the optimizer's state at views of the flat moment vectors."""
+        offset = 0
+        self._step_tensors = []
+        for p in self.flat.params:
+            n = p.numel()
+            step = torch.tensor(float(self.steps))
+            self.optimizer.state[p] = {
+                "step": step,
+                "exp_avg": self.exp_avg[offset : offset + n].view_as(p),
+                "exp_avg_sq": self.exp_avg_sq[offset : offset + n].view_as(p),
+            }
+            self._step_tensors.append(step)
+            offset += n
+
+    def step(self) -> None:
+        group = self.optimizer.param_groups[0]
+        lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
+        self.steps += 1
+        torch._foreach_add_(self._step_tensors, 1.0)
+        grad = self.flat.grad
+        self.exp_avg.lerp_(grad, 1 - beta1)
+        self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+        bias_correction1 = 1 - beta1**self.steps
+        bias_correction2 = 1 - beta2**self.steps
+        step_size = lr / bias_correction1
+        denom = (self.exp_avg_sq.sqrt() / bias_correction2**0.5).add_(eps)
+        self.flat.data.addcdiv_(self.exp_avg, denom, value=-step_size)
+
+    def sync_in(self) -> None:
+        """After ``optimizer.load_state_dict``: copy its state into the flat vectors."""
+        offset = 0
+        steps = 0
+        for p in self.flat.params:
+            n = p.numel()
+            state = self.optimizer.state.get(p, {})
+            if state:
+                self.exp_avg[offset : offset + n].copy_(state["exp_avg"].reshape(-1))
+                self.exp_avg_sq[offset : offset + n].copy_(state["exp_avg_sq"].reshape(-1))
+                steps = int(state["step"])
+            else:
+                self.exp_avg[offset : offset + n].zero_()
+                self.exp_avg_sq[offset : offset + n].zero_()
+            offset += n
+        self.steps = steps
+        self._bind()

@@ -1,0 +1,133 @@
+"""The fast learner (``backend: manual``) computes exactly what the autograd learner computes."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from omniexp.agents.ddpg import DDPG, TD3
+from omniexp.agents.replay import Batch
+
+OBS, ACT = 3, 3
+
+
+def make_batch(rng: np.random.Generator, size: int = 64) -> Batch:
+    """Random transitions on the scale of the paper's env (positions ~m, rewards ~10-1000)."""
+    return Batch(
+        obs=rng.uniform(0, 10, (size, OBS)).astype(np.float32),
+        actions=rng.uniform(-1, 1, (size, ACT)).astype(np.float32),
+        rewards=rng.normal(0, 30, size).astype(np.float32),
+        next_obs=rng.uniform(0, 10, (size, OBS)).astype(np.float32),
+        terminated=(rng.uniform(size=size) < 0.1).astype(np.float32),
+    )
+
+
+def pair(cls: type[DDPG] = DDPG, **kwargs: object) -> tuple[DDPG, DDPG]:
+    """An autograd agent and a manual agent with the same initial weights."""
+    torch.manual_seed(0)
+    ref = cls(OBS, ACT, backend="autograd", **kwargs)  # type: ignore[arg-type]
+    torch.manual_seed(0)
+    fast = cls(OBS, ACT, backend="manual", **kwargs)  # type: ignore[arg-type]
+    return ref, fast
+
+
+def tensors(agent: DDPG) -> dict[str, torch.Tensor]:
+    """Every network weight and Adam moment of ``agent``, by name."""
+    out = {}
+    for net in ("actor", "critic", "actor_target", "critic_target"):
+        for name, p in getattr(agent, net).named_parameters():
+            out[f"{net}.{name}"] = p.detach().clone()
+    for opt in ("actor_opt", "critic_opt"):
+        state = getattr(agent, opt).state_dict()["state"]
+        for i, s in state.items():
+            for key in ("exp_avg", "exp_avg_sq", "step"):
+                out[f"{opt}.{i}.{key}"] = s[key].clone()
+    return out
+
+
+def assert_same(ref: DDPG, fast: DDPG) -> None:
+    a, b = tensors(ref), tensors(fast)
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), (key, (a[key] - b[key]).abs().max().item())
+
+
+def run_both(ref: DDPG, fast: DDPG, steps: int, seed: int = 1) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        batch = make_batch(rng)
+        torch.manual_seed(123)  # TD3's target smoothing draws from torch's RNG
+        s_ref = ref.update(batch)
+        torch.manual_seed(123)
+        s_fast = fast.update(batch)
+        assert s_ref == s_fast
+    assert ref.updates == fast.updates
+
+
+@pytest.mark.parametrize("activation", ["tanh", "relu", "elu", "silu"])
+def test_ddpg_manual_matches_autograd_bit_for_bit(activation: str) -> None:
+    ref, fast = pair(activation=activation)
+    run_both(ref, fast, steps=8)
+    assert_same(ref, fast)
+    assert not torch.equal(
+        ref.actor.net[0].weight, pair(activation=activation)[0].actor.net[0].weight
+    )
+
+
+def test_td3_manual_matches_autograd_bit_for_bit() -> None:
+    ref, fast = pair(TD3, policy_delay=2)
+    run_both(ref, fast, steps=7)
+    assert_same(ref, fast)
+
+
+def test_grad_clip_and_target_interval_match() -> None:
+    ref, fast = pair(grad_clip=0.5, target_update_interval=3)
+    run_both(ref, fast, steps=7)
+    assert_same(ref, fast)
+
+
+def test_act_and_target_match() -> None:
+    ref, fast = pair()
+    run_both(ref, fast, steps=3)
+    rng = np.random.default_rng(5)
+    batch = make_batch(rng)
+    assert torch.equal(ref.target(batch), fast.target(batch))
+    assert ref.target(batch).shape == (64, 1)
+    for obs in batch.obs[:5]:
+        a_ref, a_fast = ref.act(obs), fast.act(obs)
+        assert a_fast.shape == (ACT,)
+        np.testing.assert_array_equal(a_ref, a_fast)
+
+
+def test_checkpoint_round_trip_across_backends() -> None:
+    """A manual agent's state_dict is a normal one: resuming either backend continues
+    identically to not stopping."""
+    ref, fast = pair()
+    run_both(ref, fast, steps=4)
+    state = copy.deepcopy(fast.state_dict())
+    assert int(state["critic_opt"]["state"][0]["step"]) == 4
+    resumed_fast = DDPG(OBS, ACT, backend="manual")
+    resumed_fast.load_state_dict(copy.deepcopy(state))
+    resumed_ref = DDPG(OBS, ACT, backend="autograd")
+    resumed_ref.load_state_dict(copy.deepcopy(state))
+    run_both(ref, fast, steps=3, seed=9)
+    run_both(resumed_ref, resumed_fast, steps=3, seed=9)
+    assert_same(ref, resumed_fast)
+    assert_same(ref, resumed_ref)
+
+
+def test_modules_alias_the_flat_parameters() -> None:
+    """After an update the nn.Modules (used by evaluation) hold the learned weights."""
+    _, fast = pair()
+    before = fast.critic(torch.ones(1, OBS), torch.zeros(1, ACT)).item()
+    fast.update(make_batch(np.random.default_rng(0)))
+    after = fast.critic(torch.ones(1, OBS), torch.zeros(1, ACT)).item()
+    assert before != after
+
+
+def test_unknown_backend_is_rejected() -> None:
+    with pytest.raises(ValueError, match=r"agent\.backend: must be one of manual, autograd"):
+        DDPG(OBS, ACT, backend="jax")

@@ -1,0 +1,289 @@
+"""Read run folders (one per training run or sweep job) into one pandas DataFrame.
+
+A run folder is any folder holding ``.hydra/config.yaml``. One row per run folder:
+
+| column          | content                                                              |
+|-----------------|----------------------------------------------------------------------|
+| ``run``         | folder relative to the given sweep dir (``str``)                     |
+| ``path``        | absolute folder (``str``)                                            |
+| ``status``      | ``ok``; ``failed`` (status.json says so); ``missing`` (no status.json |
+|                 | or no metrics.json)                                                  |
+| ``error``       | error text (failed, missing) or ``None``                             |
+| ``seed``        | the run's ``seed`` (``int``)                                         |
+| ``group``       | ordered categorical label: the overrides that differ between groups  |
+| ``group_key``   | every grouping override, sorted and joined with ``,``                |
+| ``overrides``   | tuple of all overrides as given (``.hydra/overrides.yaml``)          |
+| ``ov.<key>``    | value of each grouping override (``str``), e.g. ``ov.reward.k3``     |
+| ``cfg.<key>``   | flattened resolved config (lists as tuples), e.g. ``cfg.env.d0``     |
+| ``target_deg``  | target orientation ``env.target[2]`` [deg]                           |
+| ``<metric>``    | every ``metrics.json`` entry (NaN for runs without metrics)          |
+| ``job_wall_time_s`` | status.json's wall time [s]                                      |
+| ``curve``       | DataFrame of greedy evaluations (``step`` + metrics) or ``None``     |
+| ``curve_source``| ``evaluations.jsonl`` / ``tensorboard`` / ``None``                   |
+| ``layout``      | layout.json as a dict or ``None``                                    |
+| ``final_path``  | final_path.npy, (T+1, 3) poses (x, y [m], theta [rad]) or ``None``   |
+
+Grouping ignores the seed and bookkeeping overrides (:data:`IGNORED_KEYS`, every ``hydra.*``
+or ``hydra/*`` key, and the run's own ``hydra.job.config.override_dirname.exclude_keys``).
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import math
+import re
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from omegaconf import OmegaConf
+
+#: Override keys that never distinguish configurations.
+IGNORED_KEYS = frozenset(
+    {
+        "seed",
+        "trainer.skip_done",
+        "trainer.resume",
+        "trainer.progress",
+        "trainer.torch_threads",
+    }
+)
+OBJECT_COLUMNS = ("curve", "layout", "final_path", "overrides")
+
+
+class ReportError(ValueError):
+    """Bad report input; the message is one line naming what is wrong."""
+
+
+def find_run_dirs(root: Path) -> list[Path]:
+    """Every folder at or below ``root`` holding ``.hydra/config.yaml``, sorted."""
+    if (root / ".hydra" / "config.yaml").is_file():
+        return [root]
+    return sorted(p.parent.parent for p in root.rglob(".hydra/config.yaml"))
+
+
+def expand_paths(patterns: Sequence[str]) -> list[Path]:
+    """Sweep dirs from paths or glob patterns; raises ReportError for one matching nothing."""
+    roots: list[Path] = []
+    for pattern in patterns:
+        matches = sorted(glob.glob(pattern, recursive=True)) if glob.has_magic(pattern) else []
+        paths = [Path(m) for m in matches] or [Path(pattern)]
+        for path in paths:
+            if not path.exists():
+                raise ReportError(f"{pattern}: no such file or directory")
+            if not path.is_dir():
+                raise ReportError(f"{pattern}: not a directory")
+            roots.append(path.resolve())
+    return roots
+
+
+def override_key(override: str) -> str:
+    """``+a.b=1`` -> ``a.b``; ``~a`` -> ``a``; ``hydra/launcher=joblib`` -> ``hydra/launcher``."""
+    return override.lstrip("+~").split("=", 1)[0]
+
+
+def override_value(override: str) -> str:
+    return override.split("=", 1)[1] if "=" in override else ""
+
+
+def is_ignored(key: str, extra: Iterable[str] = ()) -> bool:
+    """True for the seed, bookkeeping keys, ``hydra.*``/``hydra/*`` and ``extra`` keys."""
+    return (
+        key in IGNORED_KEYS
+        or key in set(extra)
+        or key == "hydra"
+        or key.startswith(("hydra.", "hydra/"))
+    )
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _flatten(node: Any, prefix: str, out: dict[str, Any]) -> None:
+    if isinstance(node, dict):
+        for key, value in node.items():
+            _flatten(value, f"{prefix}{key}.", out)
+    elif isinstance(node, list):
+        out[prefix[:-1]] = tuple(node)
+    else:
+        out[prefix[:-1]] = node
+
+
+def read_config(run_dir: Path) -> dict[str, Any]:
+    """The run's config (resolved where possible) as a nested dict."""
+    cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+    try:
+        data = OmegaConf.to_container(cfg, resolve=True)
+    except Exception:
+        from omniexp.config import register_resolvers  # imports torch: only when needed
+
+        register_resolvers()
+        try:
+            data = OmegaConf.to_container(cfg, resolve=True)
+        except Exception:  # an interpolation this process cannot resolve: keep it as text
+            data = OmegaConf.to_container(cfg, resolve=False)
+    return {str(k): v for k, v in data.items()} if isinstance(data, dict) else {}
+
+
+def read_overrides(run_dir: Path) -> tuple[str, ...]:
+    path = run_dir / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return ()
+    data = OmegaConf.to_container(OmegaConf.load(path))
+    return tuple(str(o) for o in data) if isinstance(data, list) else ()
+
+
+def read_exclude_keys(run_dir: Path) -> tuple[str, ...]:
+    """``hydra.job.config.override_dirname.exclude_keys`` from ``.hydra/hydra.yaml``."""
+    path = run_dir / ".hydra" / "hydra.yaml"
+    if not path.is_file():
+        return ()
+    cfg = OmegaConf.load(path)
+    keys = OmegaConf.select(cfg, "hydra.job.config.override_dirname.exclude_keys", default=[])
+    return tuple(str(k) for k in keys or [])
+
+
+def read_curve(run_dir: Path) -> tuple[pd.DataFrame | None, str | None]:
+    """Greedy evaluations: ``evaluations.jsonl``, else TensorBoard ``eval/*`` scalars."""
+    path = run_dir / "evaluations.jsonl"
+    if path.is_file():
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        if rows:
+            return pd.DataFrame(rows).sort_values("step", ignore_index=True), path.name
+    tb = run_dir / "tb"
+    if tb.is_dir() and any(tb.glob("events.out.tfevents.*")):
+        curve = read_tensorboard_evals(tb)
+        if curve is not None:
+            return curve, "tensorboard"
+    return None, None
+
+
+def read_tensorboard_evals(log_dir: Path) -> pd.DataFrame | None:
+    """``eval/<metric>`` scalars of one TensorBoard log dir as a frame (``step`` + metrics)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(log_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    series = {
+        tag.removeprefix("eval/"): pd.Series(
+            {e.step: e.value for e in acc.Scalars(tag)}, dtype=float
+        )
+        for tag in acc.Tags()["scalars"]
+        if tag.startswith("eval/")
+    }
+    if not series:
+        return None
+    frame = pd.DataFrame(series).sort_index()
+    return frame.rename_axis("step").reset_index()
+
+
+def read_run(run_dir: Path, root: Path) -> dict[str, Any]:
+    """One row of the runs frame (see the module docstring), without the group columns."""
+    cfg = read_config(run_dir)
+    status = _read_json(run_dir / "status.json")
+    metrics = _read_json(run_dir / "metrics.json")
+    if status is None:
+        state, error = "missing", "no status.json (job not finished or killed)"
+    elif status.get("status") != "ok":
+        state, error = "failed", str(status.get("error") or "failed without an error message")
+    elif metrics is None:
+        state, error = "missing", "status ok but no metrics.json"
+    else:
+        state, error = "ok", None
+    row: dict[str, Any] = {
+        "run": run_dir.relative_to(root).as_posix() if run_dir != root else run_dir.name,
+        "path": str(run_dir),
+        "status": state,
+        "error": error,
+        "seed": cfg.get("seed"),
+        "overrides": read_overrides(run_dir),
+        "job_wall_time_s": (status or {}).get("wall_time_s", math.nan),
+    }
+    flat: dict[str, Any] = {}
+    _flatten(cfg, "", flat)
+    row.update({f"cfg.{k}": v for k, v in flat.items()})
+    target = flat.get("env.target")
+    row["target_deg"] = float(target[2]) if isinstance(target, tuple) and len(target) > 2 else None
+    if metrics is not None:
+        row.update({k: v for k, v in metrics.items() if k not in row})
+    row["curve"], row["curve_source"] = read_curve(run_dir)
+    row["layout"] = _read_json(run_dir / "layout.json")
+    final_path = run_dir / "final_path.npy"
+    row["final_path"] = np.load(final_path) if final_path.is_file() else None
+    row["_exclude"] = read_exclude_keys(run_dir)
+    return row
+
+
+def natural_key(value: str) -> tuple[int, float, str]:
+    """Sort numbers numerically, then text."""
+    try:
+        return (0, float(value), "")
+    except ValueError:
+        return (1, 0.0, value)
+
+
+def add_groups(runs: pd.DataFrame, ignore: Iterable[str] = ()) -> pd.DataFrame:
+    """Add ``ov.*``, ``group_key`` and ``group`` columns from each run's overrides.
+
+    ``group`` shows only the overrides that differ between groups (in command-line order);
+    ``all`` when every run shares the same overrides.
+    """
+    ignore = tuple(ignore)
+    parsed: list[dict[str, str]] = []
+    for overrides, exclude in zip(runs["overrides"], runs["_exclude"], strict=True):
+        keep = [o for o in overrides if not is_ignored(override_key(o), (*ignore, *exclude))]
+        parsed.append({override_key(o): override_value(o) for o in keep})
+    order = list(dict.fromkeys(k for p in parsed for k in p))
+    varying = [k for k in order if len({p.get(k) for p in parsed}) > 1]
+    runs = runs.copy()
+    for key in order:
+        runs[f"ov.{key}"] = [p.get(key) for p in parsed]
+    runs["group_key"] = [",".join(f"{k}={v}" for k, v in sorted(p.items())) for p in parsed]
+    labels = [
+        ",".join(f"{k}={p[k]}" for k in varying if k in p) or ("all" if varying == [] else "base")
+        for p in parsed
+    ]
+    sort_of = {
+        label: tuple(natural_key(p.get(k, "")) for k in varying)
+        for label, p in zip(labels, parsed, strict=True)
+    }
+    categories = sorted(dict.fromkeys(labels), key=lambda label: sort_of[label])
+    runs["group"] = pd.Categorical(labels, categories=categories, ordered=True)
+    runs.attrs["varying"] = varying
+    runs.attrs["common"] = [f"{k}={parsed[0][k]}" for k in order if k not in varying]
+    return runs.drop(columns="_exclude")
+
+
+def load_runs(paths: Sequence[str | Path], ignore: Iterable[str] = ()) -> pd.DataFrame:
+    """All run folders under ``paths`` (dirs or glob patterns) as one frame, one row per run.
+
+    Raises:
+        ReportError: a path does not exist or holds no run folder.
+    """
+    roots = expand_paths([str(p) for p in paths])
+    rows: list[dict[str, Any]] = []
+    for root in dict.fromkeys(roots):
+        run_dirs = find_run_dirs(root)
+        if not run_dirs:
+            raise ReportError(f"{root}: no run folders (folders with .hydra/config.yaml)")
+        prefix = f"{root.name}/" if len(roots) > 1 else ""
+        for run_dir in run_dirs:
+            row = read_run(run_dir, root)
+            row["run"] = prefix + row["run"]
+            rows.append(row)
+    runs = pd.DataFrame(rows)
+    runs = add_groups(runs, ignore)
+    return runs.sort_values(["group", "seed"], kind="stable", ignore_index=True)
+
+
+def slug(text: str, limit: int = 80) -> str:
+    """A file-name-safe version of a group label."""
+    return re.sub(r"[^A-Za-z0-9._=-]+", "_", text)[:limit].strip("_") or "run"

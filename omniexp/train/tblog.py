@@ -24,12 +24,23 @@ def flatten(cfg: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+#: Operational keys that are no hyperparameters (they differ between a run and its resume).
+NOT_HPARAMS = ("hydra.", "trainer.resume", "trainer.skip_done", "trainer.progress")
+
+
 class RunLogger:
-    """A SummaryWriter in ``log_dir``. ``purge_step`` drops events at or after that step,
-    so a resumed run shows no duplicated steps."""
+    """A SummaryWriter in ``log_dir``. ``purge_step`` hides the events of earlier writers in
+    the same folder at or after that step (TensorBoard reads the writer's SessionLog START
+    event), so a resumed run shows no duplicated steps."""
 
     def __init__(self, log_dir: str | Path, purge_step: int | None = None) -> None:
         self.writer = SummaryWriter(log_dir=str(log_dir), purge_step=purge_step)
+
+    def __enter__(self) -> RunLogger:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def scalars(self, values: Mapping[str, float], step: int, prefix: str = "") -> None:
         for key, value in values.items():
@@ -38,17 +49,23 @@ class RunLogger:
     def figure(self, tag: str, fig: Any, step: int) -> None:
         self.writer.add_figure(tag, fig, step, close=False)
 
-    def hparams(self, config: Mapping[str, Any], metrics: Mapping[str, float]) -> None:
-        """HParams tab entry: the flattened config against final metrics, in this writer."""
+    def hparams(self, config: Mapping[str, Any], metrics: Mapping[str, float], step: int) -> None:
+        """HParams tab entry in this run's own writer (not a sub-run, as ``add_hparams``
+        makes): the flattened config against the final ``metrics``, logged as ``hparam/<k>``
+        scalars at ``step``."""
         flat = flatten(config)
-        hp = {k: v for k, v in flat.items() if not k.startswith("hydra")}
+        hp = {k: v for k, v in flat.items() if not k.startswith(NOT_HPARAMS)}
         metric_dict = {f"hparam/{k}": float(v) for k, v in metrics.items()}
         exp, ssi, sei = hparams(hp, metric_dict)
         file_writer = self.writer._get_file_writer()
         for summary in (exp, ssi, sei):
-            file_writer.add_summary(summary)
+            file_writer.add_summary(summary, step)
         for key, value in metric_dict.items():
-            self.writer.add_scalar(key, value)
+            self.writer.add_scalar(key, value, step)
+
+    def flush(self) -> None:
+        """Block until every event so far is written to disk."""
+        self.writer.flush()
 
     def close(self) -> None:
         self.writer.flush()

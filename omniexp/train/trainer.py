@@ -19,11 +19,11 @@ from omniexp.agents.noise import GaussianNoise
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.render import episode_figure
-from omniexp.train.checkpoint import load_checkpoint, save_checkpoint
+from omniexp.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from omniexp.train.evaluate import EpisodeResult, run_episode
 from omniexp.train.tblog import RunLogger
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2
 
 
 @dataclass
@@ -53,7 +53,11 @@ class TrainerSettings:
 
 
 class Trainer:
-    """Trains ``agent`` on ``env`` and evaluates it greedily on ``eval_env`` (same layout)."""
+    """Trains ``agent`` on ``env`` and evaluates it greedily on ``eval_env`` (same layout).
+
+    Use: ``try_resume()`` (optional), ``train(logger)`` -> final metrics, then
+    ``finish(logger, config, metrics)`` writes HParams and the final checkpoint.
+    """
 
     def __init__(
         self,
@@ -83,10 +87,12 @@ class Trainer:
         self.episode_terms: dict[str, float] = {}
         self.last_episode: dict[str, float] = {}
         self.last_eval: dict[str, Any] = {}
+        self.last_path = np.zeros((0, 3))
         self.evaluations: list[dict[str, Any]] = []
         self.learner_stats: dict[str, float] = {}
         self.obs = np.zeros(0)
         self.wall_time = 0.0
+        self.finished = False  # the final evaluation, HParams and checkpoint are written
 
     # -- state ---------------------------------------------------------------------------
 
@@ -100,9 +106,12 @@ class Trainer:
             "episode_terms": dict(self.episode_terms),
             "last_episode": dict(self.last_episode),
             "last_eval": dict(self.last_eval),
+            "last_path": self.last_path.copy(),
             "evaluations": list(self.evaluations),
+            "learner_stats": dict(self.learner_stats),
             "obs": self.obs.copy(),
             "wall_time": self.wall_time,
+            "finished": self.finished,
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
             "noise": self.noise.state_dict(),
@@ -121,9 +130,12 @@ class Trainer:
         self.episode_terms = dict(state["episode_terms"])
         self.last_episode = dict(state["last_episode"])
         self.last_eval = dict(state["last_eval"])
+        self.last_path = np.asarray(state["last_path"], dtype=float)
         self.evaluations = list(state["evaluations"])
+        self.learner_stats = dict(state["learner_stats"])
         self.obs = np.asarray(state["obs"], dtype=np.float32)
         self.wall_time = float(state["wall_time"])
+        self.finished = bool(state["finished"])
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
         self.noise.load_state_dict(state["noise"])
@@ -132,15 +144,56 @@ class Trainer:
         torch.set_rng_state(state["rng"]["torch"])
         random.setstate(state["rng"]["python"])
 
-    def save(self) -> None:
-        save_checkpoint(self.state_dict(), self.ckpt_path)
+    def save(self, logger: RunLogger | None = None) -> None:
+        """Write ``checkpoints/last.pt`` atomically, after flushing ``logger`` so that the
+        event files hold every step the checkpoint covers. A state with non-finite network
+        or optimiser values is refused: the previous checkpoint stays."""
+        state = self.state_dict()
+        bad = _nonfinite_tensors(state["agent"])
+        if bad:
+            raise NonFiniteError(
+                f"non-finite values in {', '.join(bad[:4])} at env step {self.step}; "
+                f"not checkpointed, {self._kept()}"
+            )
+        if logger is not None:
+            logger.flush()
+        save_checkpoint(state, self.ckpt_path)
 
     def try_resume(self) -> bool:
-        """Load ``checkpoints/last.pt`` if it exists; True if a run was resumed."""
+        """Load ``checkpoints/last.pt`` if it exists; True if a run was resumed.
+
+        Raises:
+            CheckpointError: the file is unreadable or does not fit this run's config.
+        """
         if not self.ckpt_path.exists():
             return False
-        self.load_state_dict(load_checkpoint(self.ckpt_path))
+        state = load_checkpoint(self.ckpt_path)
+        if state["format"] != CHECKPOINT_FORMAT:
+            raise CheckpointError(
+                f"checkpoint {self.ckpt_path}: format {state['format']}, "
+                f"this version reads {CHECKPOINT_FORMAT}"
+            )
+        try:
+            self.load_state_dict(state)
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            first = (str(exc).strip().splitlines() or [""])[0]
+            raise CheckpointError(
+                f"checkpoint {self.ckpt_path}: does not fit this run's config "
+                f"({type(exc).__name__}: {first})"
+            ) from exc
         return True
+
+    @property
+    def purge_step(self) -> int:
+        """TensorBoard ``purge_step`` for this process's writer: events of earlier writers at
+        or after it are hidden. A resumed run redoes the steps after its checkpoint; a fresh
+        run hides everything an earlier attempt in the same directory logged."""
+        return self.step + 1 if self.step > 0 else 0
+
+    def _kept(self) -> str:
+        if self.ckpt_path.exists():
+            return f"last good checkpoint kept: {self.ckpt_path}"
+        return "no checkpoint written yet"
 
     # -- loop ----------------------------------------------------------------------------
 
@@ -154,15 +207,33 @@ class Trainer:
     def _due(self, interval: int) -> bool:
         return interval > 0 and self.step % interval == 0
 
+    def _learn(self) -> None:
+        try:
+            for _ in range(self.s.updates_per_step):
+                self.learner_stats = self.agent.update(
+                    self.buffer.sample(self.s.batch_size, self.rng)
+                )
+        except NonFiniteError as exc:
+            raise NonFiniteError(
+                f"{exc} at env step {self.step}; {self._kept()} "
+                "(try a smaller agent.critic_lr / agent.actor_lr or set agent.grad_clip)"
+            ) from exc
+
     def train(self, logger: RunLogger) -> dict[str, Any]:
-        """Run until ``total_steps``; returns the final greedy evaluation's metrics."""
+        """Run until ``total_steps``; returns the final greedy evaluation's metrics.
+
+        A run resumed from its final checkpoint is not evaluated again: its final
+        evaluation is already logged and kept in the checkpoint.
+        """
         if self.step == 0:
             self.obs, _ = self.env.reset(seed=self.seed)
             self.noise.reset()
+        if self.step < self.s.total_steps:
+            self.finished = False
         start = time.perf_counter() - self.wall_time
         bar = tqdm(
             total=self.s.total_steps,
-            initial=self.step,
+            initial=min(self.step, self.s.total_steps),
             disable=not self.s.progress,
             unit="step",
             dynamic_ncols=True,
@@ -172,6 +243,7 @@ class Trainer:
         while self.step < self.s.total_steps:
             action = self._select_action()
             next_obs, reward, terminated, truncated, info = self.env.step(action)
+            # Only a real termination masks the bootstrap; truncation is stored as non-terminal.
             self.buffer.add(self.obs, action, reward, next_obs, terminated)
             self.obs = next_obs
             self.step += 1
@@ -181,10 +253,7 @@ class Trainer:
                 self.episode_terms[name] = self.episode_terms.get(name, 0.0) + value
 
             if self.step > self.s.learning_starts and len(self.buffer) >= self.s.batch_size:
-                for _ in range(self.s.updates_per_step):
-                    self.learner_stats = self.agent.update(
-                        self.buffer.sample(self.s.batch_size, self.rng)
-                    )
+                self._learn()
 
             if terminated or truncated:
                 self._end_episode(logger, info)
@@ -202,13 +271,23 @@ class Trainer:
                 self.evaluate(logger)
             if self._due(self.s.checkpoint_interval) and self.step < self.s.total_steps:
                 self.wall_time = time.perf_counter() - start
-                self.save()
+                self.save(logger)
             bar.update(1)
         bar.close()
-        self.wall_time = time.perf_counter() - start
+        if self.finished:
+            return dict(self.last_eval)
         final = self.evaluate(logger)
-        self.save()
+        self.wall_time = time.perf_counter() - start
         return final
+
+    def finish(self, logger: RunLogger, config: dict[str, Any], metrics: dict[str, float]) -> None:
+        """HParams (``config`` against the final ``metrics``) and the final checkpoint; a run
+        resumed from its final checkpoint has both already."""
+        if self.finished:
+            return
+        logger.hparams(config, metrics, self.step)
+        self.finished = True
+        self.save(logger)
 
     def _postfix(self, sps: float) -> dict[str, str]:
         post = {"sps": f"{sps:.0f}"}
@@ -238,7 +317,8 @@ class Trainer:
         self.obs, _ = self.env.reset()
 
     def evaluate(self, logger: RunLogger) -> dict[str, Any]:
-        """One greedy episode (deterministic env and policy: one episode is the evaluation)."""
+        """One greedy episode on ``eval_env`` (deterministic env and policy: one episode is
+        the evaluation). Touches neither the training env nor any RNG."""
         result: EpisodeResult = run_episode(self.eval_env, self.agent.act)
         metrics = dict(result.metrics)
         with torch.no_grad():
@@ -246,6 +326,10 @@ class Trainer:
                 self.eval_env.state_def.observe(self.eval_env.start, self.eval_env.target)
             )
             q0 = float(self.agent.critic(obs[None], self.agent.actor(obs[None]))[0, 0])
+        if not math.isfinite(q0):
+            raise NonFiniteError(
+                f"non-finite Q value at env step {self.step}: {q0}; {self._kept()}"
+            )
         metrics["q_start"] = q0
         numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
         logger.scalars({f"eval/{k}": v for k, v in numeric.items()}, self.step)
@@ -264,10 +348,26 @@ class Trainer:
         self.last_eval = metrics
         self.last_path = result.path
         self.evaluations.append({"step": self.step, **numeric})
-        if not math.isfinite(q0):
-            raise NonFiniteError(f"non-finite Q value at step {self.step}: {q0}")
         return metrics
 
     def write_evaluations(self, path: str | Path) -> None:
         """All greedy evaluations so far as JSON lines."""
         Path(path).write_text("".join(json.dumps(e) + "\n" for e in self.evaluations))
+
+
+def _nonfinite_tensors(state: Any, prefix: str = "") -> list[str]:
+    """Keys of the floating-point tensors in a nested state dict that hold NaN or inf."""
+    if isinstance(state, torch.Tensor):
+        ok = not state.is_floating_point() or bool(torch.isfinite(state).all())
+        return [] if ok else [prefix]
+    if isinstance(state, dict):
+        items = list(state.items())
+    elif isinstance(state, list | tuple):
+        items = list(enumerate(state))
+    else:
+        return []
+    return [
+        bad
+        for k, v in items
+        for bad in _nonfinite_tensors(v, f"{prefix}.{k}" if prefix else str(k))
+    ]

@@ -112,7 +112,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     }
     write_json(run_dir / "layout.json", layout)
     resumed = bool(cfg.trainer.resume) and trainer.try_resume()
-    logger = RunLogger(run_dir / "tb", purge_step=trainer.step + 1 if resumed else None)
+    logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)
     try:
         metrics = trainer.train(logger)
         total_wall = trainer.wall_time
@@ -126,7 +126,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             code_version=code_version(),
         )
         numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
-        logger.hparams(OmegaConf.to_container(cfg, resolve=True), numeric)  # type: ignore[arg-type]
+        trainer.finish(logger, OmegaConf.to_container(cfg, resolve=True), numeric)  # type: ignore[arg-type]
     finally:
         logger.close()
     trainer.write_evaluations(run_dir / "evaluations.jsonl")

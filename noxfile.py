@@ -6,11 +6,25 @@ pyproject.toml); ``nox -s tests`` is the test command CI runs.
 
 from __future__ import annotations
 
+import shutil
+from pathlib import Path
+
 import nox
 
 nox.options.sessions = ["lint", "tests"]
 nox.options.reuse_existing_virtualenvs = True
 PYTHON = "3.11"
+#: Overrides that make a run take a few seconds (the same budgets as tests/conftest.py TINY).
+SMOKE = [
+    "trainer.total_steps=300",
+    "agent.learning_starts=100",
+    "trainer.eval_interval=150",
+    "trainer.checkpoint_interval=150",
+    "trainer.log_interval=50",
+    "trainer.progress=false",
+    "trainer.eval_images=false",
+    "env.max_episode_steps=100",
+]
 
 
 def install(session: nox.Session, extras: str = "dev") -> None:
@@ -37,3 +51,21 @@ def typecheck(session: nox.Session) -> None:
     """mypy on the package."""
     install(session)
     session.run("mypy", "omniexp")
+
+
+@nox.session(python=PYTHON)
+def smoke(session: nox.Session) -> None:
+    """A tiny single run, a 2x2 sweep (reward.k3 x seed) and the report over it.
+
+    Outputs go to .nox/smoke/tmp/smoke/; extra arguments are overrides for both runs,
+    e.g. ``nox -s smoke -- hydra/launcher=parallel``.
+    """
+    install(session)
+    out = Path(session.create_tmp()).resolve() / "smoke"
+    shutil.rmtree(out, ignore_errors=True)
+    run = ["python", "-m", "omniexp.run"]
+    overrides = [*SMOKE, *session.posargs]
+    session.run(*run, *overrides, f"hydra.run.dir={out / 'run'}")
+    sweep = ["reward.k3=5,20", "seed=0,1", f"hydra.sweep.dir={out / 'sweep'}"]
+    session.run(*run, "-m", *overrides, *sweep)
+    session.run("python", "-m", "omniexp.report", str(out / "sweep"), "--out", str(out / "report"))

@@ -123,13 +123,13 @@ class DDPG:
     ) -> nn.Module:
         return Critic(obs_dim, act_dim, hidden, activation)
 
-    @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Greedy action mu(s), shape (act_dim,), in [-1, 1]; no noise."""
         x = torch.as_tensor(obs, dtype=torch.float32)[None]
-        if self.backend == "manual":
+        if self.backend == "manual":  # the kernels read detached weights: no graph is built
             return self._k_actor.predict(x)[0].numpy()
-        return self.actor(x)[0].numpy()
+        with torch.no_grad():
+            return self.actor(x)[0].numpy()
 
     def _q_target(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         next_q = self.critic_target(batch["next_obs"], self.actor_target(batch["next_obs"]))
@@ -168,8 +168,7 @@ class DDPG:
     def update(self, batch: Batch) -> dict[str, float]:
         """One learner step on a minibatch; returns losses and the mean Q."""
         if self.backend == "manual":
-            with torch.no_grad():
-                stats = self._update_manual(self._tensors(batch))
+            stats = self._update_manual(self._tensors(batch))
         else:
             stats = self._update_autograd(self._tensors(batch))
         if not all(np.isfinite(v) for v in stats.values()):

@@ -154,25 +154,24 @@ class FlatAdam:
         self._bind()
 
     def _bind(self) -> None:
-        """Point the optimizer's state at views of the flat moment vectors."""
+        """Point the optimizer's state at views of the flat moment vectors; each parameter's
+        ``step`` is one element of a shared vector, so counting is one op."""
         offset = 0
-        self._step_tensors = []
-        for p in self.flat.params:
+        self._steps_vector = torch.full((len(self.flat.params),), float(self.steps))
+        for i, p in enumerate(self.flat.params):
             n = p.numel()
-            step = torch.tensor(float(self.steps))
             self.optimizer.state[p] = {
-                "step": step,
+                "step": self._steps_vector[i],
                 "exp_avg": self.exp_avg[offset : offset + n].view_as(p),
                 "exp_avg_sq": self.exp_avg_sq[offset : offset + n].view_as(p),
             }
-            self._step_tensors.append(step)
             offset += n
 
     def step(self) -> None:
         group = self.optimizer.param_groups[0]
         lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
         self.steps += 1
-        torch._foreach_add_(self._step_tensors, 1.0)
+        self._steps_vector.add_(1.0)
         grad = self.flat.grad
         self.exp_avg.lerp_(grad, 1 - beta1)
         self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)

@@ -69,3 +69,10 @@ def smoke(session: nox.Session) -> None:
     sweep = ["reward.k3=5,20", "seed=0,1", f"hydra.sweep.dir={out / 'sweep'}"]
     session.run(*run, "-m", *overrides, *sweep)
     session.run("python", "-m", "omniexp.report", str(out / "sweep"), "--out", str(out / "report"))
+
+
+@nox.session(python=PYTHON)
+def bench(session: nox.Session) -> None:
+    """Training speed vs Stable-Baselines3 DDPG, same work (benchmarks/README.md), ~3 min."""
+    install(session)
+    session.run("python", "benchmarks/bench_train.py", *session.posargs)

@@ -87,10 +87,10 @@ def test_bad_sampling_parameters(kwargs: dict, key: str) -> None:
 @pytest.mark.parametrize(
     "kwargs,key",
     [
-        ({"width": 0.0}, "env.world.width"),
-        ({"height": -1.0}, "env.world.height"),
-        ({"robot_radius": 0.0}, "env.world.robot_radius"),
-        ({"obstacles": [[1.0, 1.0, 0.0]]}, "env.world.obstacles"),
+        ({"width": 0.0}, "env.width"),
+        ({"height": -1.0}, "env.height"),
+        ({"robot_radius": 0.0}, "env.kinematics.body_radius"),
+        ({"obstacles": [[1.0, 1.0, 0.0]]}, "env.obstacles.explicit"),
     ],
 )
 def test_bad_world_values(kwargs: dict, key: str) -> None:

@@ -198,16 +198,26 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"reward.scale: must be > 0, got {reward_scale}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
+        for key, value in (("width", width), ("height", height)):
+            if not value > 0:
+                raise ValueError(f"env.{key}: must be > 0, got {value}")
+        if not clearance >= 0:
+            raise ValueError(f"env.obstacles.clearance: must be >= 0, got {clearance}")
+        if len(obstacle_diameter_range) != 2:
+            raise ValueError(
+                "env.obstacles.diameter_range: need [low, high], got "
+                f"{list(obstacle_diameter_range)}"
+            )
         self.kinematics = kinematics or Kinematics()
         self.dt = float(dt)
         self.d0 = float(d0)
         self.max_episode_steps = int(max_episode_steps)
         self.reward_scale = float(reward_scale)
         self.render_mode = render_mode
-        self.start = self._pose_from_config("start", start, width, height)
-        self.target = self._pose_from_config("target", target, width, height)
-
         robot_radius = self.kinematics.body_radius
+        self.start = self._pose_from_config("start", start, width, height, robot_radius)
+        self.target = self._pose_from_config("target", target, width, height, robot_radius)
+
         if obstacles is None:
             layout = sample_obstacles(
                 count=int(obstacle_count),
@@ -218,11 +228,16 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
                 width=width,
                 height=height,
                 keep_free=[(self.start[0], self.start[1]), (self.target[0], self.target[1])],
-                free_radius=robot_radius + max(float(clearance), 0.0),
+                free_radius=robot_radius + float(clearance),
                 layout_seed=int(layout_seed),
             )
         else:
-            layout = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+            layout = np.asarray(obstacles, dtype=float)
+            if layout.size and (layout.ndim != 2 or layout.shape[1] != 3):
+                raise ValueError(
+                    f"env.obstacles.explicit: need a list of [x, y, radius], got {layout.tolist()}"
+                )
+            layout = layout.reshape(-1, 3)
         self.world = World(width=width, height=height, obstacles=layout, robot_radius=robot_radius)
         self._check_free("start", self.start)
         self._check_free("target", self.target)
@@ -242,13 +257,20 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @staticmethod
     def _pose_from_config(
-        key: str, value: Sequence[float], width: float, height: float
+        key: str, value: Sequence[float], width: float, height: float, margin: float
     ) -> np.ndarray:
+        """(x [m], y [m], theta [deg]) -> array (x, y, theta [rad]); the robot's disc of
+        radius ``margin`` must fit inside the map."""
         if len(value) != 3:
             raise ValueError(f"env.{key}: need (x, y, theta_deg), got {list(value)}")
         x, y, theta_deg = (float(v) for v in value)
-        if not (0 < x < width and 0 < y < height):
-            raise ValueError(f"env.{key}: ({x}, {y}) lies outside the {width}x{height} map")
+        if not math.isfinite(theta_deg):
+            raise ValueError(f"env.{key}: theta must be finite, got {theta_deg}")
+        if not (margin <= x <= width - margin and margin <= y <= height - margin):
+            raise ValueError(
+                f"env.{key}: ({x}, {y}) must lie in [{margin}, {width - margin}] x "
+                f"[{margin}, {height - margin}] (the {width}x{height} map less the robot radius)"
+            )
         return np.array([x, y, math.radians(theta_deg)])
 
     @property
@@ -278,7 +300,11 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             for key in ("start", "target"):
                 if key in options:
                     pose = self._pose_from_config(
-                        key, options[key], self.world.width, self.world.height
+                        key,
+                        options[key],
+                        self.world.width,
+                        self.world.height,
+                        self.world.robot_radius,
                     )
                     self._check_free(key, pose)
                     setattr(self, key, pose)

@@ -46,13 +46,20 @@ class World:
     robot_radius: float = 0.125
 
     def __post_init__(self) -> None:
-        for key in ("width", "height", "robot_radius"):
-            value = getattr(self, key)
+        for attr, key in (
+            ("width", "env.width"),
+            ("height", "env.height"),
+            ("robot_radius", "env.kinematics.body_radius"),
+        ):
+            value = getattr(self, attr)
             if not value > 0:
-                raise ValueError(f"env.world.{key}: must be > 0, got {value}")
+                raise ValueError(f"{key}: must be > 0, got {value}")
         obstacles = np.asarray(self.obstacles, dtype=float).reshape(-1, 3)
-        if (obstacles[:, 2] <= 0).any():
-            raise LayoutError("env.world.obstacles: every obstacle radius must be > 0")
+        if not np.isfinite(obstacles).all() or (obstacles[:, 2] <= 0).any():
+            raise LayoutError(
+                "env.obstacles.explicit: every obstacle needs finite x, y and a radius > 0, "
+                f"got {obstacles.tolist()}"
+            )
         object.__setattr__(self, "obstacles", obstacles)
         reach = [(float(x), float(y), float(r) + self.robot_radius) for x, y, r in obstacles]
         object.__setattr__(self, "_reach", tuple(reach))

@@ -1,5 +1,6 @@
 # omniexp: the composed run configuration. Each group below is one pluggable piece.
 defaults:
+  - base_config                # omniexp.schema: types and allowed keys
   - env: paper
   - state: pose
   - action: wheel_speeds
@@ -8,6 +9,7 @@ defaults:
   - network: paper
   - agent: ddpg
   - trainer: default
+  - method: null             # paper_proposed | paper_previous: sets the four groups above
   - _self_
   - experiment: null
   - hparams_search: null

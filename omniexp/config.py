@@ -1,10 +1,38 @@
-"""Config helpers: OmegaConf resolvers and the checks run before any work starts."""
+"""Config helpers: OmegaConf resolvers, schema registration, and the value checks
+:func:`validate` runs before any work starts."""
 
 from __future__ import annotations
 
-from omegaconf import DictConfig, OmegaConf
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any, get_args
 
+from hydra.errors import MissingConfigException, OverrideParseException
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
+
+from omniexp.agents.networks import ACTIVATIONS
 from omniexp.build import ConfigError
+from omniexp.schema import store_schemas
+from omniexp.sim.kinematics import Variant
+
+#: metrics.json keys a run can return as its objective (``trainer.objective``).
+OBJECTIVES = (
+    "final_position_error",
+    "min_distance",
+    "orientation_error_deg",
+    "success",
+    "collision",
+    "out_of_map",
+    "episode_length",
+    "path_length",
+    "wheel_speed_change",
+    "return",
+    "q_start",
+    "wall_time_s",
+    "steps_per_second",
+)
 
 
 def job_dir(override_dirname: str, seed: object) -> str:
@@ -14,20 +42,202 @@ def job_dir(override_dirname: str, seed: object) -> str:
 
 
 def register_resolvers() -> None:
-    """Register omniexp's resolvers once (idempotent)."""
+    """Register omniexp's OmegaConf resolvers and its config schemas (idempotent)."""
     if not OmegaConf.has_resolver("omniexp_job_dir"):
         OmegaConf.register_new_resolver("omniexp_job_dir", job_dir)
+    store_schemas()
+
+
+# -- value rules: (key, predicate, what is allowed) ------------------------------------------
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _gt(low: float) -> Callable[[Any], bool]:
+    return lambda v: _is_num(v) and v > low
+
+
+def _ge(low: float) -> Callable[[Any], bool]:
+    return lambda v: _is_num(v) and v >= low
+
+
+def _int_ge(low: int) -> Callable[[Any], bool]:
+    return lambda v: _is_int(v) and v >= low
+
+
+def _unit(v: Any) -> bool:
+    return _is_num(v) and 0 < v <= 1
+
+
+def _one_of(*choices: str) -> tuple[Callable[[Any], bool], str]:
+    return (lambda v: v in choices), "one of " + ", ".join(choices)
+
+
+_VARIANT = _one_of(*get_args(Variant))
+_ACTIVATION = _one_of(*ACTIVATIONS)
+_NOISE_KIND = _one_of("gaussian", "ou")
+_DECAY_UNIT = _one_of("episode", "step")
+_OBJECTIVE = _one_of(*OBJECTIVES)
+
+#: Checked when the key is present (TD3's keys only exist with agent=td3).
+RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
+    ("seed", _int_ge(0), "an integer >= 0"),
+    ("env.dt", _gt(0), "> 0 (seconds)"),
+    ("env.width", _gt(0), "> 0 (metres)"),
+    ("env.height", _gt(0), "> 0 (metres)"),
+    ("env.d0", _gt(0), "> 0 (metres)"),
+    ("env.max_episode_steps", _int_ge(1), "an integer >= 1"),
+    ("env.kinematics.variant", *_VARIANT),
+    ("env.kinematics.wheel_radius", _gt(0), "> 0 (metres)"),
+    ("env.kinematics.body_radius", _gt(0), "> 0 (metres)"),
+    ("env.kinematics.wheel_limit", _gt(0), "> 0 (rad/s)"),
+    ("env.obstacles.count", _int_ge(0), "an integer >= 0"),
+    ("env.obstacles.layout_seed", _int_ge(0), "an integer >= 0"),
+    ("env.obstacles.clearance", _ge(0), ">= 0 (metres)"),
+    ("reward.scale", _gt(0), "> 0"),
+    ("reward.r1", lambda v: _is_num(v) and v <= 0, "<= 0 (a penalty)"),
+    ("reward.r2", lambda v: _is_num(v) and v <= 0, "<= 0 (a penalty)"),
+    ("reward.k3", _ge(0), ">= 0"),
+    ("reward.cap", _ge(0), ">= 0"),
+    ("reward.k4", _ge(0), ">= 0"),
+    ("reward.k5", _ge(0), ">= 0"),
+    ("reward.k6", _ge(0), ">= 0"),
+    ("network.activation", *_ACTIVATION),
+    ("agent.actor_lr", _gt(0), "> 0"),
+    ("agent.critic_lr", _gt(0), "> 0"),
+    ("agent.gamma", _unit, "in (0, 1]"),
+    ("agent.tau", _unit, "in (0, 1]"),
+    ("agent.target_update_interval", _int_ge(1), "an integer >= 1"),
+    ("agent.grad_clip", lambda v: v is None or (_is_num(v) and v > 0), "null or > 0"),
+    ("agent.batch_size", _int_ge(1), "an integer >= 1"),
+    ("agent.buffer_size", _int_ge(1), "an integer >= 1"),
+    ("agent.learning_starts", _int_ge(0), "an integer >= 0"),
+    ("agent.policy_noise", _ge(0), ">= 0"),
+    ("agent.noise_clip", _ge(0), ">= 0"),
+    ("agent.policy_delay", _int_ge(1), "an integer >= 1"),
+    ("agent.noise.kind", *_NOISE_KIND),
+    ("agent.noise.sigma0", _ge(0), ">= 0"),
+    ("agent.noise.decay", _unit, "in (0, 1]"),
+    ("agent.noise.decay_unit", *_DECAY_UNIT),
+    ("agent.noise.sigma_min", _ge(0), ">= 0"),
+    ("agent.noise.theta", _ge(0), ">= 0"),
+    ("trainer.total_steps", _int_ge(1), "an integer >= 1"),
+    ("trainer.updates_per_step", _int_ge(0), "an integer >= 0"),
+    ("trainer.eval_interval", _int_ge(0), "an integer >= 0 (0: only at the end)"),
+    ("trainer.checkpoint_interval", _int_ge(0), "an integer >= 0 (0: only at the end)"),
+    ("trainer.log_interval", _int_ge(1), "an integer >= 1"),
+    ("trainer.torch_threads", _int_ge(1), "an integer >= 1"),
+    ("trainer.objective", *_OBJECTIVE),
+)
+
+_ABSENT = object()
+
+
+def _fail(key: str, allowed: str, value: Any) -> ConfigError:
+    return ConfigError(f"{key}: must be {allowed}, got {value!r}")
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, DictConfig | ListConfig):
+        return OmegaConf.to_container(value, resolve=True)
+    return value
+
+
+def _check_known_keys(node: DictConfig, prefix: str = "") -> None:
+    """Reject keys a schema does not declare (``+env.foo=1`` bypasses OmegaConf's struct)."""
+    kind = OmegaConf.get_type(node)
+    if kind is not None and dataclasses.is_dataclass(kind):
+        allowed = [f.name for f in dataclasses.fields(kind)]
+        for key in node:
+            if key not in allowed:
+                raise ConfigError(f"{prefix}{key}: unknown key; allowed: {', '.join(allowed)}")
+    for key in node:
+        child = node[key]
+        if isinstance(child, DictConfig):
+            _check_known_keys(child, f"{prefix}{key}.")
+
+
+def _check_pose(cfg: DictConfig, key: str) -> None:
+    width, height = cfg.env.width, cfg.env.height
+    pose = _plain(OmegaConf.select(cfg, key))
+    allowed = f"[x, y, theta_deg] with 0 < x < {width} and 0 < y < {height}"
+    if not (isinstance(pose, list) and len(pose) == 3 and all(_is_num(v) for v in pose)):
+        raise _fail(key, allowed, pose)
+    if not (0 < pose[0] < width and 0 < pose[1] < height):
+        raise _fail(key, allowed + " (inside the map)", pose)
+
+
+def _check_lists(cfg: DictConfig) -> None:
+    angles = _plain(cfg.env.kinematics.wheel_angles_deg)
+    if not (len(angles) == 3 and all(_is_num(a) for a in angles)):
+        raise _fail("env.kinematics.wheel_angles_deg", "three angles in degrees", angles)
+    low_high = _plain(cfg.env.obstacles.diameter_range)
+    if not (len(low_high) == 2 and all(_is_num(v) for v in low_high)) or not (
+        0 < low_high[0] <= low_high[1]
+    ):
+        raise _fail("env.obstacles.diameter_range", "[low, high] with 0 < low <= high", low_high)
+    explicit = _plain(cfg.env.obstacles.get("explicit"))
+    if explicit is not None and not all(
+        isinstance(o, list) and len(o) == 3 and all(_is_num(v) for v in o) and o[2] > 0
+        for o in explicit
+    ):
+        raise _fail("env.obstacles.explicit", "null or a list of [x, y, radius > 0]", explicit)
+    for key in ("network.actor_hidden", "network.critic_hidden"):
+        widths = _plain(OmegaConf.select(cfg, key))
+        if not all(_is_int(w) and w >= 1 for w in widths):
+            raise _fail(key, "a list of layer widths >= 1", widths)
 
 
 def validate(cfg: DictConfig) -> None:
-    """Checks that need the whole config; per-piece checks happen where pieces are built.
+    """Check every value range and cross-key constraint of a composed run config.
+
+    Types and key names are already enforced by the schemas while composing; this adds the
+    ranges (``env.dt > 0``, ``0 < agent.gamma <= 1``, ...), start and target inside the map,
+    ``agent.batch_size <= agent.buffer_size`` and keys added with ``+`` that no schema knows.
 
     Raises:
-        ConfigError: one line naming the key, the bad value and what is allowed.
+        ConfigError: one line ``key: must be <allowed>, got <value>``.
     """
-    seed = cfg.get("seed")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed: must be an integer >= 0, got {seed!r}")
-    threads = cfg.trainer.get("torch_threads")
-    if not isinstance(threads, int) or threads < 1:
-        raise ConfigError(f"trainer.torch_threads: must be an integer >= 1, got {threads!r}")
+    _check_known_keys(cfg)
+    for key, ok, allowed in RULES:
+        value = OmegaConf.select(cfg, key, default=_ABSENT)
+        if value is not _ABSENT and not ok(value):
+            raise _fail(key, allowed, _plain(value))
+    _check_pose(cfg, "env.start")
+    _check_pose(cfg, "env.target")
+    _check_lists(cfg)
+    if cfg.agent.batch_size > cfg.agent.buffer_size:
+        raise _fail(
+            "agent.batch_size",
+            f"<= agent.buffer_size ({cfg.agent.buffer_size})",
+            cfg.agent.batch_size,
+        )
+
+
+def error_line(exc: BaseException) -> str:
+    """One line for a user error from composing or validating a config: names the key, the
+    bad value and what is allowed where the error carries them."""
+    if isinstance(exc, MissingConfigException) and exc.missing_cfg_file and exc.options:
+        group, _, name = exc.missing_cfg_file.rpartition("/")
+        options = [o for o in exc.options if not o.startswith("base_")]
+        return f"{group}: unknown option {name!r}; allowed: {', '.join(options)}"
+    if isinstance(exc, OverrideParseException):
+        return f"cannot parse override {exc.override!r}: {exc.message.strip().splitlines()[0]}"
+    cause = exc if isinstance(exc, OmegaConfBaseException) else exc.__cause__
+    if isinstance(cause, OmegaConfBaseException) and getattr(cause, "full_key", None):
+        message = str(getattr(cause, "msg", None) or cause).strip().splitlines()[0]
+        kind = getattr(cause, "object_type", None)
+        if isinstance(cause, ConfigAttributeError | ConfigKeyError) and dataclasses.is_dataclass(
+            kind
+        ):
+            allowed = ", ".join(f.name for f in dataclasses.fields(kind))
+            return f"{cause.full_key}: unknown key; allowed: {allowed}"
+        return f"{cause.full_key}: {message}"
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return " ".join(lines) if lines else type(exc).__name__

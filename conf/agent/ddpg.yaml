@@ -1,4 +1,7 @@
 # DDPG with Table 3's hyperparameters.
+defaults:
+  - base_ddpg
+  - _self_
 _target_: omniexp.agents.ddpg.DDPG
 actor_lr: 1.0e-4
 critic_lr: 1.0e-3

@@ -1,5 +1,8 @@
 # The paper's world (section 4.1). Physical values the paper does not give are documented
 # defaults: a Festo Robotino (R = 0.040 m, L = 0.125 m), dt = 0.1 s.
+defaults:
+  - base_env
+  - _self_
 dt: 0.1                        # s, one control step
 width: 10.0                    # m
 height: 10.0                   # m

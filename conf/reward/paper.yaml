@@ -1,5 +1,8 @@
 # Eq. 8-9 with Table 4's values, summed each step. Drop a term with ~reward.terms.NAME,
 # re-weight it with reward.kN=..., scale the sum with reward.scale.
+defaults:
+  - base_reward
+  - _self_
 scale: 1.0
 r1: -1000.0        # collision
 r2: -1000.0        # leaving the map

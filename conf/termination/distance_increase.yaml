@@ -1,4 +1,7 @@
 # The paper's rule: after entering d0, end as soon as the distance to the target grows.
+defaults:
+  - base_termination
+  - _self_
 rules:
   collision:
     _target_: omniexp.env.terminations.OnCollision

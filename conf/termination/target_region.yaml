@@ -1,4 +1,7 @@
 # The previous method [16]: end on entering the target region d <= d0.
+defaults:
+  - base_termination
+  - _self_
 rules:
   collision:
     _target_: omniexp.env.terminations.OnCollision

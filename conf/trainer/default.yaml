@@ -1,3 +1,6 @@
+defaults:
+  - base_trainer
+  - _self_
 total_steps: 50000             # env steps
 updates_per_step: 1
 eval_interval: 5000            # greedy evaluation every N env steps (0: only at the end)

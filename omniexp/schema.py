@@ -1,0 +1,199 @@
+"""Structured-config schemas: one dataclass per config group, stored in Hydra's ConfigStore.
+
+Each YAML option names its group's schema first in its defaults list (``defaults: [base_env,
+_self_]``), so OmegaConf rejects unknown keys and values of the wrong type while composing.
+Values live in the YAML files (``MISSING`` here); value ranges are checked by
+:func:`omniexp.config.validate`. Pluggable ``_target_`` nodes (reward terms, termination rules)
+stay free-form: their constructors check their own arguments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+
+@dataclass
+class KinematicsConfig:
+    """Eq. 1-2: wheel radius R and body radius L [m], wheel placement [deg], wheel limit [rad/s]."""
+
+    variant: str = MISSING
+    wheel_radius: float = MISSING
+    body_radius: float = MISSING
+    wheel_angles_deg: list[float] = MISSING
+    wheel_limit: float = MISSING
+
+
+@dataclass
+class ObstaclesConfig:
+    """``count`` circles with diameters in ``diameter_range`` [m], or an ``explicit`` layout."""
+
+    count: int = MISSING
+    diameter_range: list[float] = MISSING
+    layout_seed: int = MISSING
+    clearance: float = MISSING
+    explicit: list[Any] | None = None  # [[x, y, radius], ...]; checked by validate()
+
+
+@dataclass
+class EnvConfig:
+    """The world: step [s], map size [m], start/target (x [m], y [m], theta [deg]), d0 [m]."""
+
+    dt: float = MISSING
+    width: float = MISSING
+    height: float = MISSING
+    start: list[float] = MISSING
+    target: list[float] = MISSING
+    d0: float = MISSING
+    max_episode_steps: int = MISSING
+    kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
+    obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
+
+
+@dataclass
+class StateConfig:
+    """A state definition class (``_target_``) and whether it scales entries to [-1, 1]."""
+
+    _target_: str = MISSING
+    normalize: bool = False
+
+
+@dataclass
+class ActionConfig:
+    """An action definition class without options."""
+
+    _target_: str = MISSING
+
+
+@dataclass
+class HeadingActionConfig(ActionConfig):
+    """The previous method's heading action: a fixed step [m] per control step."""
+
+    step_length: float = MISSING
+
+
+@dataclass
+class RewardConfig:
+    """Table 4's coefficients and the terms built from them (name -> ``_target_`` node)."""
+
+    scale: float = MISSING
+    r1: float = MISSING
+    r2: float = MISSING
+    k3: float = MISSING
+    cap: float = MISSING
+    k4: float = MISSING
+    k5: float = MISSING
+    k6: float = MISSING
+    terms: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class TerminationConfig:
+    """Episode-ending rules (name -> ``_target_`` node)."""
+
+    rules: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class NetworkConfig:
+    """Hidden layer widths of actor and critic and their activation."""
+
+    actor_hidden: list[int] = MISSING
+    critic_hidden: list[int] = MISSING
+    activation: str = MISSING
+
+
+@dataclass
+class NoiseConfig:
+    """Exploration noise sigma0 * decay^n (normalised action units), floored at sigma_min."""
+
+    kind: str = MISSING
+    sigma0: float = MISSING
+    decay: float = MISSING
+    decay_unit: str = MISSING
+    sigma_min: float = MISSING
+    theta: float = MISSING
+
+
+@dataclass
+class AgentConfig:
+    """DDPG (Table 3): learner constructor arguments plus the loop's buffer/batch/noise."""
+
+    _target_: str = MISSING
+    actor_lr: float = MISSING
+    critic_lr: float = MISSING
+    gamma: float = MISSING
+    tau: float = MISSING
+    target_update_interval: int = MISSING
+    grad_clip: float | None = None
+    batch_size: int = MISSING
+    buffer_size: int = MISSING
+    learning_starts: int = MISSING
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+
+
+@dataclass
+class TD3Config(AgentConfig):
+    """TD3's extra arguments (normalised action units; delay in critic updates)."""
+
+    policy_noise: float = MISSING
+    noise_clip: float = MISSING
+    policy_delay: int = MISSING
+
+
+@dataclass
+class TrainerConfig:
+    """The training loop: budgets and intervals in env steps, and run-control switches."""
+
+    total_steps: int = MISSING
+    updates_per_step: int = MISSING
+    eval_interval: int = MISSING
+    checkpoint_interval: int = MISSING
+    log_interval: int = MISSING
+    resume: bool = MISSING
+    skip_done: bool = MISSING
+    objective: str = MISSING
+    torch_threads: int = MISSING
+    progress: bool = MISSING
+    eval_images: bool = MISSING
+
+
+@dataclass
+class RunConfig:
+    """The primary config: the seed; each group is typed by its own schema."""
+
+    seed: int = MISSING
+    env: Any = MISSING
+    state: Any = MISSING
+    action: Any = MISSING
+    reward: Any = MISSING
+    termination: Any = MISSING
+    network: Any = MISSING
+    agent: Any = MISSING
+    trainer: Any = MISSING
+
+
+#: (group, name, schema) as stored in the ConfigStore.
+SCHEMAS: tuple[tuple[str | None, str, type], ...] = (
+    (None, "base_config", RunConfig),
+    ("env", "base_env", EnvConfig),
+    ("state", "base_state", StateConfig),
+    ("action", "base_action", ActionConfig),
+    ("action", "base_heading", HeadingActionConfig),
+    ("reward", "base_reward", RewardConfig),
+    ("termination", "base_termination", TerminationConfig),
+    ("network", "base_network", NetworkConfig),
+    ("agent", "base_ddpg", AgentConfig),
+    ("agent", "base_td3", TD3Config),
+    ("trainer", "base_trainer", TrainerConfig),
+)
+
+
+def store_schemas() -> None:
+    """Store every schema in Hydra's ConfigStore (idempotent: a re-store replaces the node)."""
+    cs = ConfigStore.instance()
+    for group, name, node in SCHEMAS:
+        cs.store(group=group, name=name, node=node, provider="omniexp")

@@ -9,6 +9,9 @@ from typing import Any
 
 import torch
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be read or does not fit the run."""
@@ -24,6 +27,7 @@ def save_checkpoint(state: dict[str, Any], path: str | Path) -> None:
             torch.save(state, f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; a checkpoint is an ordinary file
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -42,8 +46,9 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     except FileNotFoundError as exc:
         raise CheckpointError(f"checkpoint {path}: file not found") from exc
     except Exception as exc:  # torch raises many kinds on corrupt files
+        first = str(exc).strip().splitlines()[0].split(". ")[0] if str(exc).strip() else ""
         raise CheckpointError(
-            f"checkpoint {path}: unreadable ({type(exc).__name__}: {exc})"
+            f"checkpoint {path}: unreadable, truncated or corrupt ({type(exc).__name__}: {first})"
         ) from exc
     if not isinstance(state, dict) or "format" not in state:
         raise CheckpointError(f"checkpoint {path}: not an omniexp checkpoint")

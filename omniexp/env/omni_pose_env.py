@@ -69,16 +69,16 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Observation space
 
     Set by the state definition (``state`` config group), a float32 ``Box``. Angles are wrapped
-    to [-pi, pi); positions are clipped to the map grown by 1 m. With ``normalize=true`` every
+    to [-pi, pi]; positions are clipped to the map grown by 1 m. With ``normalize=true`` every
     entry is mapped affinely from these bounds to [-1, 1]. Obstacles are never observed (Eq. 5).
 
-    | state             | entries                                          | bounds (raw)        |
-    |-------------------|--------------------------------------------------|---------------------|
-    | ``xy``            | x, y [m] — the previous method [16], Eq. 3       | [-1, W+1] x [-1, H+1] |
-    | ``pose``          | x, y [m], wrap(theta) [rad] — the paper, Eq. 5   | ... and [-pi, pi]   |
-    | ``pose_sincos``   | x, y [m], sin theta, cos theta                   | ... and [-1, 1]^2   |
-    | ``goal_relative`` | target offset in the robot frame dx_b, dy_b [m], | +-(diagonal + 1),   |
-    |                   | wrap(theta_t - theta) [rad], x, y [m]            | [-pi, pi], map + 1  |
+    | state             | entries                                       | bounds (raw)          |
+    |-------------------|-----------------------------------------------|-----------------------|
+    | ``xy``            | x, y [m]; the previous method [16], Eq. 3     | [-1, W+1] x [-1, H+1] |
+    | ``pose``          | x, y [m], wrap(theta) [rad]; the paper, Eq. 5 | x, y as xy; +-pi      |
+    | ``pose_sincos``   | x, y [m], sin theta, cos theta                | x, y as xy; +-1       |
+    | ``goal_relative`` | dx_b, dy_b [m] (target offset in the robot    | +-(diagonal + 1);     |
+    |                   | frame), wrap(theta_t - theta) [rad], x, y [m] | +-pi; x, y as xy      |
 
     ## Action space
 
@@ -86,12 +86,12 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     (gymnasium's and SB3's checkers ask for a normalised box). Entries outside the box are
     clipped to it; a NaN entry or a wrong size raises ValueError.
 
-    | action           | a                 | effect during one step of ``dt``                  |
-    |------------------|-------------------|---------------------------------------------------|
-    | ``wheel_speeds`` | [-1, 1]^3         | wheel speeds w_i = wheel_limit * a_i (5 pi rad/s  |
-    |                  |                   | by default), body velocity by Eq. 1, pose by Eq. 7 |
-    | ``heading``      | [-1, 1]           | heading phi = pi * a [rad]; x, y move a fixed step |
-    |                  |                   | d along phi (Eq. 4), theta is kept                |
+    | action           | a         | effect during one step of ``dt``                          |
+    |------------------|-----------|-----------------------------------------------------------|
+    | ``wheel_speeds`` | [-1, 1]^3 | wheel speeds w_i = wheel_limit * a_i (5 pi rad/s default), |
+    |                  |           | body velocity by Eq. 1, pose by Eq. 7                     |
+    | ``heading``      | [-1, 1]   | heading phi = pi * a [rad]; x, y move a fixed step d      |
+    |                  |           | along phi (Eq. 4); theta is kept                          |
 
     A tanh actor thus computes the paper's 5 pi tanh wheel speeds exactly (Table 1).
 
@@ -100,15 +100,15 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     The sum of the configured terms (Eq. 8-9, Table 4), times ``reward_scale``. d is the
     distance [m] from the robot centre to the target after the step, theta_i its orientation:
 
-    | term (config name)          | value per step                                         |
-    |-----------------------------|--------------------------------------------------------|
-    | ``collision`` (R1)          | r1 = -1000 if the step touched an obstacle, else 0     |
-    | ``out_of_map`` (R2)         | r2 = -1000 if the robot's disc crossed a wall, else 0  |
-    | ``target_region`` (R3)      | min(k3 / d, cap) while d <= d0, else 0; k3 = 10, cap = 1000 |
-    | ``orientation`` (R4)        | -k4 * abs(wrap(theta_t - theta_i)), k4 = 5             |
-    | ``orientation_change`` (R5) | -k5 * abs(wrap(theta_i - theta_(i-1))), k5 = 20        |
-    | ``distance`` (R6)           | -k6 * d, k6 = 3                                        |
-    | ``progress`` (optional)     | k * (d_prev - gamma * d), not in the paper             |
+    | term (``reward.terms`` key) | value per step (Table 4 defaults)                        |
+    |-----------------------------|----------------------------------------------------------|
+    | ``collision`` (R1)          | r1 = -1000 if the step touched an obstacle, else 0       |
+    | ``out_of_map`` (R2)         | r2 = -1000 if the robot's disc crossed a wall, else 0    |
+    | ``target_region`` (R3)      | min(k3 / d, cap) while d <= d0, else 0; k3 = 10, cap 1000 |
+    | ``orientation`` (R4)        | -k4 * abs(wrap(theta_t - theta_i)), k4 = 5               |
+    | ``orientation_change`` (R5) | -k5 * abs(wrap(theta_i - theta_(i-1))), k5 = 20          |
+    | ``distance`` (R6)           | -k6 * d, k6 = 3                                          |
+    | (``ProgressReward``)        | k * (d_prev - gamma * d); not in the paper or a preset   |
 
     The default (no ``rewards`` given) is R1-R6 with Table 4's values.
 
@@ -119,14 +119,16 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Episode end
 
-    | rule (config name)      | fires when                                        | kind       |
-    |-------------------------|---------------------------------------------------|------------|
-    | ``collision``           | the step's swept disc touched an obstacle         | terminated |
-    | ``out_of_map``          | the robot's disc crosses a wall                   | terminated |
-    | ``target_region``       | d <= d0 (the previous method)                     | terminated |
-    | ``distance_increase``   | d grows after d <= d0 was reached (the paper)     | terminated |
-    | ``pose_reached``        | d and abs(orientation error) within tolerances    | terminated |
-    | ``max_episode_steps``   | the step count reaches the limit, no rule fired   | truncated  |
+    | rule (``termination.rules`` key) | fires when                               | kind       |
+    |----------------------------------|------------------------------------------|------------|
+    | ``collision``                    | the step's swept disc touched an obstacle | terminated |
+    | ``out_of_map``                   | the disc crosses a wall after the step   | terminated |
+    | ``target_region``                | d <= d0 (the previous method)            | terminated |
+    | ``distance_increase``            | d grows, d <= d0 having been reached     | terminated |
+    |                                  | earlier in the episode (the paper)       |            |
+    | (``PoseReached``)                | d and abs(orientation error) within      | terminated |
+    |                                  | tolerances; not in a preset              |            |
+    | ``env.max_episode_steps``        | the step count reaches it, no rule fired | truncated  |
 
     The default (no ``terminations`` given) is collision, out_of_map, distance_increase.
     Collision is checked on the straight segment the centre travels in a step, so no step
@@ -139,12 +141,12 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     |-------------------------|-----------------------------------------------------------|
     | ``reward_terms``        | dict term name -> its reward this step (before scaling)   |
     | ``distance``            | d [m]                                                     |
-    | ``orientation_error_deg`` | wrap(theta_t - theta) [deg], in [-180, 180)             |
+    | ``orientation_error_deg`` | wrap(theta_t - theta) [deg], in [-180, 180]             |
     | ``collision``, ``out_of_map`` | the flags of this step                              |
     | ``in_region``           | d <= d0 after this step                                   |
     | ``region_entered``      | d <= d0 at some point of the episode so far               |
     | ``wheel_speeds``        | the applied wheel speeds [rad/s], shape (3,)              |
-    | ``pose``                | (x, y, theta) after the step, theta unwrapped             |
+    | ``pose``                | (x, y, theta) after the step, theta unwrapped (read-only) |
     | ``termination``         | list of the names of the rules that fired                 |
 
     ``reset`` returns ``distance``, ``orientation_error_deg`` and ``pose``.
@@ -155,11 +157,12 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     ``state`` / ``action`` (definitions, default ``pose`` / ``wheel_speeds``), ``rewards`` /
     ``terminations`` (dicts name -> term / rule), ``reward_scale`` (> 0), ``dt`` [s] (> 0),
     map ``width`` / ``height`` [m], ``start`` / ``target`` as (x [m], y [m], theta [deg])
-    inside the map and outside every obstacle, ``d0`` [m] (> 0), ``max_episode_steps``
-    (>= 1), obstacles either ``obstacles`` (explicit list of (x, y, radius) [m]) or sampled
-    from ``obstacle_count``, ``obstacle_diameter_range`` [m], ``layout_seed`` and
-    ``clearance`` [m] (free space kept around start and target beyond L); ``render_mode``
-    (None or ``"rgb_array"``). Bad values raise ValueError naming the config key.
+    with the robot's disc inside the map and its centre outside every obstacle, ``d0`` [m]
+    (> 0), ``max_episode_steps`` (>= 1), obstacles either ``obstacles`` (explicit list of
+    (x, y, radius) [m]) or sampled from ``obstacle_count``, ``obstacle_diameter_range`` [m],
+    ``layout_seed`` and ``clearance`` [m] (>= 0, free space kept around start and target
+    beyond L); ``render_mode`` (None or ``"rgb_array"``). Bad values raise ValueError naming
+    the config key.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012
@@ -281,7 +284,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     @target.setter
     def target(self, value: np.ndarray) -> None:
         self._target = np.array(value, dtype=float).reshape(3)
-        self._target_floats: Pose = tuple(self._target.tolist())  # type: ignore[assignment]
+        tx, ty, ttheta = self._target.tolist()
+        self._target_floats: Pose = (tx, ty, ttheta)
 
     def _set_pose(self, pose: Pose) -> None:
         self._pose = pose
@@ -373,7 +377,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         obs = self.state_def.observe_floats(x, y, theta, self._target_floats)
         return obs, float(reward), terminated, truncated, info
 
-    def render(self) -> np.ndarray | None:  # type: ignore[override]
+    def render(self) -> np.ndarray | None:
         """An RGB array (H, W, 3) uint8 of the map, obstacles, target and the path so far."""
         if self.render_mode != "rgb_array":
             return None

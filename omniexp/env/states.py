@@ -1,7 +1,7 @@
 """State definitions: what the agent observes of the robot and the target.
 
 Each maps a pose (x [m], y [m], theta [rad], unwrapped) and the target pose to a float32
-vector and declares its gymnasium Box. Angles are wrapped to [-pi, pi) before they are
+vector and declares its gymnasium Box. Angles are wrapped to [-pi, pi] before they are
 observed. Obstacles are never observed (paper Eq. 5): a run trains on one fixed layout.
 
 ``normalize=True`` (off in the paper presets) rescales positions to [-1, 1] by the map size

@@ -15,7 +15,7 @@ class Transition:
         prev_pose, pose: pose before and after the step, shape (3,).
         target: target pose, shape (3,).
         prev_distance, distance: distance [m] from robot centre to target before / after.
-        orientation_error: wrap(theta_target - theta) after the step [rad], in [-pi, pi).
+        orientation_error: wrap(theta_target - theta) after the step [rad], in [-pi, pi].
         orientation_change: wrap(theta - theta_prev) over the step [rad].
         collided: the robot's disc touched an obstacle during the step.
         out_of_map: the robot's disc crossed a wall.

@@ -44,7 +44,7 @@ DEFAULT_DT = 0.1  # s
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles [rad] to [-pi, pi) elementwise, via atan2(sin, cos)."""
+    """Wrap angles [rad] to [-pi, pi] elementwise, via atan2(sin, cos)."""
     return np.arctan2(np.sin(angle), np.cos(angle))
 
 
@@ -111,12 +111,12 @@ class Kinematics:
                 f"env.kinematics.wheel_angles_deg: {list(self.wheel_angles_deg)} gives a "
                 "singular forward matrix; place the wheels at distinct angles"
             )
+        inverse = np.linalg.inv(matrix)
         object.__setattr__(self, "_m", matrix)
-        object.__setattr__(self, "_m_inv", np.linalg.inv(matrix))
+        object.__setattr__(self, "_m_inv", inverse)
+        # the same matrices as nested float tuples, for the scalar single-robot path
         object.__setattr__(self, "_m_rows", tuple(tuple(map(float, row)) for row in matrix))
-        object.__setattr__(
-            self, "_m_inv_rows", tuple(tuple(map(float, row)) for row in self._m_inv)
-        )
+        object.__setattr__(self, "_m_inv_rows", tuple(tuple(map(float, row)) for row in inverse))
 
     @property
     def alphas(self) -> np.ndarray:
@@ -126,12 +126,12 @@ class Kinematics:
     @property
     def matrix(self) -> np.ndarray:
         """Forward matrix M, shape (3, 3)."""
-        return self._m  # type: ignore[attr-defined, no-any-return]
+        return self._m  # type: ignore[attr-defined]
 
     @property
     def inverse_matrix(self) -> np.ndarray:
         """Inverse kinematics M^-1 (Eq. 2), shape (3, 3)."""
-        return self._m_inv  # type: ignore[attr-defined, no-any-return]
+        return self._m_inv  # type: ignore[attr-defined]
 
     def forward(self, wheel_speeds: np.ndarray) -> np.ndarray:
         """Body velocity (v_x, v_y, omega), shape (..., 3), from wheel speeds (..., 3) [rad/s]."""

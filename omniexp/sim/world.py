@@ -84,7 +84,7 @@ class World:
             return np.full(xy.shape[:-1], np.inf)
         delta = xy[..., None, :] - self.obstacles[:, :2]
         gap = np.linalg.norm(delta, axis=-1) - self.obstacles[:, 2] - self.robot_radius
-        return gap.min(axis=-1)  # type: ignore[no-any-return]
+        return gap.min(axis=-1)
 
     def swept_collision(self, start_xy: np.ndarray, end_xy: np.ndarray) -> np.ndarray:
         """Whether the robot disc moving on segments start -> end (N, 2) touches an obstacle."""
@@ -96,7 +96,7 @@ class World:
         t = np.clip((rel * seg).sum(-1) / np.where(seg_len2 > 0, seg_len2, 1.0), 0.0, 1.0)
         closest = seg * t[..., None]
         dist = np.linalg.norm(rel - closest, axis=-1)
-        return (dist < self.obstacles[:, 2] + self.robot_radius).any(axis=-1)  # type: ignore[no-any-return]
+        return (dist < self.obstacles[:, 2] + self.robot_radius).any(axis=-1)
 
     def collides_one(self, x0: float, y0: float, x1: float, y1: float) -> bool:
         """:meth:`swept_collision` for one segment (x0, y0) -> (x1, y1) on floats."""

@@ -384,3 +384,19 @@ def test_report_over_real_sweep_with_failing_job(
     for name in ("learning_curves.png", "bars_final_position_error.png", "paper.md"):
         assert (sweep / "report" / name).exists(), name
     assert len(list((sweep / "report").glob("trajectories_*.png"))) == 2
+
+
+def test_table6_per_family_when_other_overrides_vary(tmp_path: Path) -> None:
+    root = paper_sweep(tmp_path)
+    for target in (30, 60):
+        write_run(
+            root / "t6b" / f"env.target.2={target},reward.k3=20" / "seed=0",
+            ["experiment=table6", f"env.target.2={target}", "reward.k3=20", "seed=0"],
+            config(0, k3=20.0, target_deg=float(target)),
+            ok_status(0.1),
+            metrics(0, 0.1, True),
+        )
+    tables = table6(load_runs([root / "t6", root / "t6b"]))
+    assert list(tables) == ["", "reward.k3=20"]
+    assert tables["reward.k3=20"]["Target value (°)"].tolist() == ["30", "60", "-"]
+    assert tables[""]["Target value (°)"].tolist() == ["30", "60", "300", "-"]

@@ -92,7 +92,8 @@ def _method_groups(runs: pd.DataFrame) -> tuple[str, str]:
     if len(previous) != 1 or len(proposed) != 1:
         raise TableUnavailable(
             "Table 5 needs exactly two configurations, one whose overrides mention 'previous' "
-            "and one mentioning 'proposed' (e.g. experiment=paper_previous,paper_proposed); "
+            "and one mentioning 'proposed' (e.g. method=paper_previous,paper_proposed, as "
+            "experiment=table5 sweeps); "
             f"this sweep has: {', '.join(labels) or 'no successful runs'}"
         )
     return previous[0], proposed[0]
@@ -166,7 +167,7 @@ def table6(runs: pd.DataFrame) -> dict[str, pd.DataFrame]:
         error=ok["orientation_error_deg"].astype(float),
     )
     tables = {}
-    for family, frame in ok.groupby("family", sort=False):
+    for family, frame in ok.groupby("family", sort=True):
         per = frame.groupby("target_deg").agg(
             reached=("reached", "mean"), error=("error", "mean"), n=("error", "size")
         )

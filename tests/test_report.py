@@ -186,6 +186,8 @@ def test_load_runs_one_row_per_folder(fake_sweep: Path) -> None:
     ok = runs[runs["status"] == "ok"]
     assert all(p.shape == (81, 3) for p in ok["final_path"])
     assert runs["target_deg"].eq(90.0).all()
+    single = load_runs([fake_sweep / "reward.k3=5,trainer.total_steps=300" / "seed=0"])
+    assert single[["run", "group", "status"]].values.tolist() == [["seed=0", "all", "ok"]]
 
 
 def test_summary_matches_scipy(fake_sweep: Path) -> None:

@@ -248,7 +248,7 @@ def add_groups(runs: pd.DataFrame, ignore: Iterable[str] = ()) -> pd.DataFrame:
         runs[f"ov.{key}"] = [p.get(key) for p in parsed]
     runs["group_key"] = [",".join(f"{k}={v}" for k, v in sorted(p.items())) for p in parsed]
     labels = [
-        ",".join(f"{k}={p[k]}" for k in varying if k in p) or ("all" if varying == [] else "base")
+        ",".join(f"{k}={p[k]}" for k in varying if k in p) or ("base" if varying else "all")
         for p in parsed
     ]
     sort_of = {

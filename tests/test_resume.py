@@ -91,19 +91,19 @@ def kill_past_checkpoint(proc: subprocess.Popen[bytes], run_dir: Path) -> tuple[
     Returns (checkpoint step, last event step)."""
     ckpt = run_dir / "checkpoints" / "last.pt"
     deadline = time.monotonic() + 240
-    while proc.poll() is None and time.monotonic() < deadline:
-        if 0 < checkpoint_step(ckpt) < last_event_step(run_dir):
-            proc.send_signal(signal.SIGSTOP)
-            step, logged = checkpoint_step(ckpt), last_event_step(run_dir)
-            if 0 < step < logged:
-                proc.kill()
-                proc.wait(timeout=30)
-                return step, logged
-            proc.send_signal(signal.SIGCONT)
-        time.sleep(0.01)
-    proc.kill()
-    proc.wait(timeout=30)
-    pytest.fail(f"run ended (rc {proc.returncode}) before it could be killed past a checkpoint")
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            if 0 < checkpoint_step(ckpt) < last_event_step(run_dir):
+                proc.send_signal(signal.SIGSTOP)
+                step, logged = checkpoint_step(ckpt), last_event_step(run_dir)
+                if 0 < step < logged:
+                    return step, logged
+                proc.send_signal(signal.SIGCONT)
+            time.sleep(0.01)
+        pytest.fail(f"run ended (rc {proc.poll()}) before it could be killed past a checkpoint")
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
 
 
 def snapshot(run_dir: Path) -> dict[str, bytes]:

@@ -198,9 +198,10 @@ class Trainer:
     # -- loop ----------------------------------------------------------------------------
 
     def _select_action(self) -> np.ndarray:
-        act_dim = self.env.action_space.shape[0]
+        shape = self.env.action_space.shape
+        assert shape is not None
         if self.step < self.s.learning_starts:
-            return self.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+            return self.rng.uniform(-1.0, 1.0, size=shape).astype(np.float32)
         action = self.agent.act(self.obs) + self.noise.sample(self.rng)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
@@ -323,7 +324,9 @@ class Trainer:
         metrics = dict(result.metrics)
         with torch.no_grad():
             obs = torch.as_tensor(
-                self.eval_env.state_def.observe(self.eval_env.start, self.eval_env.target)
+                self.eval_env.state_def.observe(
+                    self.eval_env.start.tolist(), self.eval_env.target.tolist()
+                )
             )
             q0 = float(self.agent.critic(obs[None], self.agent.actor(obs[None]))[0, 0])
         if not math.isfinite(q0):

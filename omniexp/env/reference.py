@@ -220,4 +220,5 @@ def run_reference(env: gym.Env[Any, Any], **controller_kwargs: float) -> Episode
     The env's own termination rules apply; see the module docstring on
     ``distance_increase``.
     """
-    return run_episode(env.unwrapped, ReferenceController(env, **controller_kwargs))  # type: ignore[arg-type]
+    controller = ReferenceController(env, **controller_kwargs)
+    return run_episode(controller.env, controller)

@@ -112,3 +112,11 @@ def test_bad_gains_are_rejected(kwargs: dict, key: str) -> None:
 def test_needs_the_wheel_speed_action() -> None:
     with pytest.raises(ValueError, match="action"):
         ReferenceController(OmniPoseEnv(obstacles=[], action=Heading()))
+
+
+def test_with_the_paper_rules_it_runs_to_the_step_limit() -> None:
+    # documented in the module: inside d0 its distance only falls, so distance_increase
+    # never fires and the episode is truncated (the in-region bonus accrues until then)
+    m = run_reference(OmniPoseEnv(layout_seed=0)).metrics
+    assert m["termination"] == "truncated" and m["episode_length"] == 500
+    assert m["final_position_error"] < 0.01 and m["orientation_error_deg"] < 1.0

@@ -154,10 +154,10 @@ def _check_known_keys(node: DictConfig, prefix: str = "") -> None:
     kind = OmegaConf.get_type(node)
     if kind is not None and dataclasses.is_dataclass(kind):
         allowed = [f.name for f in dataclasses.fields(kind)]
-        for key in node:
+        for key in map(str, node):
             if key not in allowed:
                 raise ConfigError(f"{prefix}{key}: unknown key; allowed: {', '.join(allowed)}")
-    for key in node:
+    for key in map(str, node):
         child = node[key]
         if isinstance(child, DictConfig):
             _check_known_keys(child, f"{prefix}{key}.")

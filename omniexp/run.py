@@ -10,6 +10,7 @@ evaluation) and ``status.json`` (ok / failed, error, wall time). The task return
 from __future__ import annotations
 
 import json
+import logging
 import os
 import random
 import subprocess
@@ -23,7 +24,10 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from omniexp.build import (
     ConfigError,
@@ -33,12 +37,15 @@ from omniexp.build import (
     make_noise_from_cfg,
     make_settings,
 )
-from omniexp.config import register_resolvers, validate
+from omniexp.config import error_line, register_resolvers, validate
 from omniexp.train.checkpoint import CheckpointError
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer
 
 CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+#: Errors in what the user asked for, as opposed to bugs.
+USER_ERRORS = (ConfigError, CheckpointError, OmegaConfBaseException)
+log = logging.getLogger(__name__)
 
 
 def code_version() -> str:
@@ -142,52 +149,70 @@ def _objective(cfg: DictConfig, metrics: dict[str, Any]) -> float:
     return float(metrics[key])
 
 
+def _status(path: Path, status: str, started: float, **extra: Any) -> None:
+    write_json(path, {"status": status, "wall_time_s": time.time() - started, **extra})
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
-def main(cfg: DictConfig) -> float:
-    """Task function: validate, train, record status; returns the objective."""
+def task(cfg: DictConfig) -> float:
+    """Hydra task: validate, train, write status.json; returns ``metrics[trainer.objective]``.
+
+    A single run with a user error (bad value, bad checkpoint) prints one line and exits 2
+    without writing results. A sweep job records any failure in its status.json and raises, so
+    the launcher finishes the other jobs and Hydra reports the failure at the end.
+    """
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    multirun = HydraConfig.get().mode.name == "MULTIRUN"
+    multirun = HydraConfig.get().mode == RunMode.MULTIRUN
     status_path = run_dir / "status.json"
-    if bool(cfg.trainer.get("skip_done", False)):
+    if bool(cfg.trainer.skip_done):
         status, metrics = _read_json(status_path), _read_json(run_dir / "metrics.json")
         if status and status.get("status") == "ok" and metrics:
-            print(f"omniexp: {run_dir} already done, skipped (trainer.skip_done=true)")
+            log.info("%s already done, skipped (trainer.skip_done=true)", run_dir)
             return _objective(cfg, metrics)
     started = time.time()
     try:
         validate(cfg)
         metrics = train(cfg, run_dir)
         value = _objective(cfg, metrics)
-    except (ConfigError, CheckpointError) as exc:
-        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"error: {message}", file=sys.stderr)
-        if multirun:  # the sweep goes on; the report lists this job as failed
-            write_json(
-                status_path,
-                {"status": "failed", "error": message, "wall_time_s": time.time() - started},
-            )
+    except USER_ERRORS as exc:
+        message = error_line(exc)
+        if multirun:
+            log.error("%s: %s", run_dir, message)
+            _status(status_path, "failed", started, error=message)
             raise
+        print(f"error: {message}", file=sys.stderr)
         sys.exit(2)
     except BaseException as exc:
         message = f"{type(exc).__name__}: {exc}".splitlines()[0]
-        write_json(
-            status_path,
-            {
-                "status": "failed",
-                "error": message,
-                "wall_time_s": time.time() - started,
-                "traceback": traceback.format_exc(),
-            },
-        )
-        print(f"error: {message}", file=sys.stderr)
+        _status(status_path, "failed", started, error=message, traceback=traceback.format_exc())
         if multirun or not isinstance(exc, Exception):
+            log.error("%s: %s", run_dir, message)
             raise
+        print(f"error: {message} (traceback in {status_path})", file=sys.stderr)
         sys.exit(1)
-    write_json(
-        status_path,
-        {"status": "ok", "error": None, "wall_time_s": time.time() - started, "objective": value},
-    )
+    _status(status_path, "ok", started, error=None, objective=value)
     return value
+
+
+def main() -> None:
+    """``python -m omniexp.run [overrides]``: Hydra's command line. A user error (unknown key
+    or option, wrong type, value out of range) prints one ``error: key: ...`` line and exits 2;
+    a failed sweep job exits 1 (2 if it was a user error) after the other jobs finished.
+    Set HYDRA_FULL_ERROR=1 for Hydra's full traceback instead."""
+    full_error = os.environ.get("HYDRA_FULL_ERROR") == "1"
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # let errors reach this handler, not Hydra's report
+    try:
+        task()
+    except (*USER_ERRORS, HydraException) as exc:
+        if full_error:
+            raise
+        print(f"error: {error_line(exc)}", file=sys.stderr)
+        sys.exit(2)
+    except Exception as exc:
+        if full_error:
+            raise
+        print(f"error: {type(exc).__name__}: {exc}".splitlines()[0], file=sys.stderr)
+        sys.exit(1)
 
 
 register_resolvers()

@@ -19,11 +19,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from omniexp.agents.manual import FlatAdam, FlatParams, MLPKernel
+from omniexp.agents.manual import FlatAdam, FlatParams, ManualStorage, MLPKernel
 from omniexp.agents.networks import Actor, Critic
 from omniexp.agents.replay import Batch
 
 BACKENDS = ("manual", "autograd")
+NETWORKS = ("actor", "actor_target", "critic", "critic_target")
 
 
 class NonFiniteError(RuntimeError):
@@ -98,20 +99,35 @@ class DDPG:
         if backend == "manual":
             self._init_manual()
 
-    def _init_manual(self) -> None:
+    def _init_manual(self, storage: ManualStorage | None = None) -> None:
         """Flatten every network and build the kernels of :mod:`omniexp.agents.manual`."""
         self._flat = {
-            name: FlatParams(getattr(self, name))
-            for name in ("actor", "actor_target", "critic", "critic_target")
+            name: FlatParams(getattr(self, name), *(storage.params[name] if storage else ()))
+            for name in NETWORKS
         }
         self._adam = {
-            "actor": FlatAdam(self._flat["actor"], self.actor_opt),
-            "critic": FlatAdam(self._flat["critic"], self.critic_opt),
+            name: FlatAdam(
+                self._flat[name],
+                getattr(self, f"{name}_opt"),
+                storage.adam[name] if storage else None,
+            )
+            for name in ("actor", "critic")
         }
         self._k_actor = MLPKernel(self.actor.net)
         self._k_actor_target = MLPKernel(self.actor_target.net)
         self._k_critics = [MLPKernel(c.net) for c in self._critic_nets(self.critic)]
         self._k_critic_targets = [MLPKernel(c.net) for c in self._critic_nets(self.critic_target)]
+
+    def use_storage(self, storage: ManualStorage) -> None:
+        """Move the weights and Adam state into ``storage`` (views, e.g. rows of a
+        population's stacked tensors); values are kept, and the agent keeps working."""
+        if self.backend != "manual":
+            raise ValueError("agent.backend: must be manual to share storage")
+        self._init_manual(storage)
+
+    def flat(self, name: str) -> FlatParams:
+        """The flat parameter vector of network ``name`` (manual backend)."""
+        return self._flat[name]
 
     @staticmethod
     def _critic_nets(critic: nn.Module) -> list[Critic]:

@@ -27,16 +27,20 @@ aten = torch.ops.aten
 class FlatParams:
     """All parameters of ``module`` in one vector ``data`` (P,), gradients in ``grad`` (P,).
 
-    The module's parameters are re-pointed at views of ``data``; their ``.grad`` at views of
-    ``grad``. ``views`` lists (param, grad) view pairs in ``module.parameters()`` order.
+    The module's parameters are re-pointed at views of ``data`` (their current values are
+    copied in); their ``.grad`` at views of ``grad``. ``data`` and ``grad`` may be given, e.g.
+    one agent's row of a population's stacked (K, P) storage; by default they are new.
     """
 
-    def __init__(self, module: nn.Module) -> None:
+    def __init__(
+        self, module: nn.Module, data: Tensor | None = None, grad: Tensor | None = None
+    ) -> None:
         params = list(module.parameters())
         total = sum(p.numel() for p in params)
-        self.data = torch.zeros(total)
-        self.grad = torch.zeros(total)
-        self.views: list[tuple[Tensor, Tensor]] = []
+        self.data = torch.zeros(total) if data is None else data
+        self.grad = torch.zeros(total) if grad is None else grad
+        if self.data.shape != (total,) or self.grad.shape != (total,):
+            raise ValueError(f"manual backend: flat storage must have shape ({total},)")
         offset = 0
         for p in params:
             n = p.numel()
@@ -44,7 +48,6 @@ class FlatParams:
             value.copy_(p.detach())
             p.data = value
             p.grad = self.grad[offset : offset + n].view_as(p)
-            self.views.append((value, p.grad))
             offset += n
         self.params = params
 
@@ -133,45 +136,49 @@ class MLPKernel:
         return grad if inputs else None
 
 
+@dataclass
+class AdamStorage:
+    """Flat Adam state: moments ``exp_avg``, ``exp_avg_sq`` (P,) and per-parameter step
+    counts ``steps`` (number of parameter tensors,)."""
+
+    exp_avg: Tensor
+    exp_avg_sq: Tensor
+    steps: Tensor
+
+
 class FlatAdam:
     """``torch.optim.Adam``'s single-tensor update over a :class:`FlatParams` vector.
 
     Reads lr, betas and eps from ``optimizer.param_groups[0]`` at every step and keeps its
-    moments as views in ``optimizer.state`` (torch's layout), so ``optimizer.state_dict()``
-    is a normal Adam checkpoint. Weight decay, amsgrad and maximize are not supported.
+    moments as views in ``optimizer.state`` (torch's layout; each parameter's ``step`` is one
+    element of ``storage.steps``), so ``optimizer.state_dict()`` is a normal Adam checkpoint.
+    The optimizer's current state is copied into ``storage`` (new zeros by default). Weight
+    decay, amsgrad and maximize are not supported.
     """
 
-    def __init__(self, flat: FlatParams, optimizer: torch.optim.Adam) -> None:
+    def __init__(
+        self, flat: FlatParams, optimizer: torch.optim.Adam, storage: AdamStorage | None = None
+    ) -> None:
         group = optimizer.param_groups[0]
         if len(optimizer.param_groups) != 1 or group["weight_decay"] or group["amsgrad"]:
             raise ValueError("manual backend: Adam with one group, no weight decay, no amsgrad")
         if group["maximize"]:
             raise ValueError("manual backend: Adam with maximize=False only")
         self.flat, self.optimizer = flat, optimizer
-        self.exp_avg = torch.zeros_like(flat.data)
-        self.exp_avg_sq = torch.zeros_like(flat.data)
+        self.storage = storage or AdamStorage(
+            torch.zeros_like(flat.data),
+            torch.zeros_like(flat.data),
+            torch.zeros(len(flat.params)),
+        )
+        self.exp_avg, self.exp_avg_sq = self.storage.exp_avg, self.storage.exp_avg_sq
         self.steps = 0
-        self._bind()
-
-    def _bind(self) -> None:
-        """Point the optimizer's state at views of the flat moment vectors; each parameter's
-        ``step`` is one element of a shared vector, so counting is one op."""
-        offset = 0
-        self._steps_vector = torch.full((len(self.flat.params),), float(self.steps))
-        for i, p in enumerate(self.flat.params):
-            n = p.numel()
-            self.optimizer.state[p] = {
-                "step": self._steps_vector[i],
-                "exp_avg": self.exp_avg[offset : offset + n].view_as(p),
-                "exp_avg_sq": self.exp_avg_sq[offset : offset + n].view_as(p),
-            }
-            offset += n
+        self.sync_in()
 
     def step(self) -> None:
         group = self.optimizer.param_groups[0]
         lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
         self.steps += 1
-        self._steps_vector.add_(1.0)
+        self.storage.steps.add_(1.0)
         grad = self.flat.grad
         self.exp_avg.lerp_(grad, 1 - beta1)
         self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
@@ -182,19 +189,37 @@ class FlatAdam:
         self.flat.data.addcdiv_(self.exp_avg, denom, value=-step_size)
 
     def sync_in(self) -> None:
-        """After ``optimizer.load_state_dict``: copy its state into the flat vectors."""
+        """Copy the optimizer's state (empty, or loaded by ``optimizer.load_state_dict``)
+        into the flat storage, then point the optimizer's state at views of it."""
         offset = 0
         steps = 0
         for p in self.flat.params:
             n = p.numel()
             state = self.optimizer.state.get(p, {})
-            if state:
-                self.exp_avg[offset : offset + n].copy_(state["exp_avg"].reshape(-1))
-                self.exp_avg_sq[offset : offset + n].copy_(state["exp_avg_sq"].reshape(-1))
-                steps = int(state["step"])
-            else:
-                self.exp_avg[offset : offset + n].zero_()
-                self.exp_avg_sq[offset : offset + n].zero_()
+            for key, flat in (("exp_avg", self.exp_avg), ("exp_avg_sq", self.exp_avg_sq)):
+                if state:
+                    flat[offset : offset + n].copy_(state[key].reshape(-1))
+                else:
+                    flat[offset : offset + n].zero_()
+            steps = int(state["step"]) if state else 0
             offset += n
         self.steps = steps
-        self._bind()
+        self.storage.steps.fill_(float(steps))
+        offset = 0
+        for i, p in enumerate(self.flat.params):
+            n = p.numel()
+            self.optimizer.state[p] = {
+                "step": self.storage.steps[i],
+                "exp_avg": self.exp_avg[offset : offset + n].view_as(p),
+                "exp_avg_sq": self.exp_avg_sq[offset : offset + n].view_as(p),
+            }
+            offset += n
+
+
+@dataclass
+class ManualStorage:
+    """Where one agent keeps its flat vectors: per network name (actor, actor_target, critic,
+    critic_target) ``(data, grad)``, per optimiser (actor, critic) an :class:`AdamStorage`."""
+
+    params: dict[str, tuple[Tensor, Tensor]]
+    adam: dict[str, AdamStorage]

@@ -1,0 +1,173 @@
+"""One population member: a run built from its own config, writing its own run directory.
+
+:func:`build_member` and :meth:`Member.finish` do what ``omniexp.run.train`` does before and
+after ``Trainer.train``: same builders, same seeding, same files (``layout.json``,
+TensorBoard events, ``evaluations.jsonl``, ``final_path.npy``, ``checkpoints/last.pt``,
+``metrics.json``, ``status.json``); only the training loop in between is shared with the
+other members (:mod:`omniexp.population.trainer`).
+"""
+
+from __future__ import annotations
+
+import random
+import time
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from omniexp.agents.ddpg import DDPG
+from omniexp.build import (
+    ConfigError,
+    make_agent,
+    make_buffer,
+    make_env,
+    make_noise_from_cfg,
+    make_settings,
+)
+from omniexp.config import validate
+from omniexp.run import seed_everything, write_json
+from omniexp.train.tblog import RunLogger
+from omniexp.train.trainer import Trainer
+
+
+@dataclass
+class Member:
+    """A built run: its config (``container`` is resolved once, while its Hydra config is
+    current), directory, trainer and TensorBoard logger, and the global RNG states a single
+    run would have (its checkpoints record them)."""
+
+    cfg: DictConfig
+    container: dict[str, Any]
+    run_dir: Path
+    trainer: Trainer
+    logger: RunLogger
+    started: float
+    rng_states: tuple[torch.Tensor, Any]
+    error: BaseException | None = None
+    error_traceback: str | None = None
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def active(self) -> bool:
+        return self.error is None
+
+    @contextmanager
+    def own_rng(self) -> Iterator[None]:
+        """Make torch's and python's global RNGs this member's while the block runs."""
+        saved = torch.get_rng_state(), random.getstate()
+        torch.set_rng_state(self.rng_states[0])
+        random.setstate(self.rng_states[1])
+        try:
+            yield
+        finally:
+            self.rng_states = torch.get_rng_state(), random.getstate()
+            torch.set_rng_state(saved[0])
+            random.setstate(saved[1])
+
+    def fail(self, exc: BaseException) -> None:
+        """Record a failure; the member stops, the others go on."""
+        self.error = exc
+        self.error_traceback = "".join(traceback.format_exception(exc))
+        self.logger.close()
+        write_json(
+            self.run_dir / "status.json",
+            {
+                "status": "failed",
+                "error": f"{type(exc).__name__}: {exc}".splitlines()[0],
+                "wall_time_s": time.time() - self.started,
+                "traceback": self.error_traceback,
+            },
+        )
+
+    def finish(self, metrics: dict[str, Any], version: str) -> float:
+        """After the loop: the single run's metrics, HParams, final checkpoint and files;
+        returns the objective (``metrics[trainer.objective]``). ``metrics`` is the final
+        evaluation's dict and is updated in place."""
+        t = self.trainer
+        metrics.update(  # in place, as run.train does: it is also the trainer's last_eval
+            wall_time_s=t.wall_time,
+            steps_per_second=t.step / max(t.wall_time, 1e-9),
+            env_steps=t.step,
+            episodes=t.episode,
+            seed=int(self.cfg.seed),
+            resumed=False,
+            code_version=version,
+        )
+        key = str(self.cfg.trainer.objective)
+        if key not in metrics:
+            raise ConfigError(f"trainer.objective: {key!r} is not a metrics.json key")
+        numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
+        try:
+            with self.own_rng():
+                t.finish(self.logger, self.container, numeric)
+        finally:
+            self.logger.close()
+        t.write_evaluations(self.run_dir / "evaluations.jsonl")
+        np.save(self.run_dir / "final_path.npy", t.last_path)
+        write_json(self.run_dir / "metrics.json", metrics)
+        value = float(metrics[key])
+        write_json(
+            self.run_dir / "status.json",
+            {
+                "status": "ok",
+                "error": None,
+                "wall_time_s": time.time() - self.started,
+                "objective": value,
+            },
+        )
+        self.metrics = metrics
+        return value
+
+
+def build_member(cfg: DictConfig, run_dir: Path) -> Member:
+    """Validate ``cfg`` and build its env, agent, buffer, noise and trainer as
+    ``omniexp.run.train`` does; write ``layout.json`` and open the TensorBoard writer."""
+    started = time.time()
+    validate(cfg)
+    torch.set_num_threads(int(cfg.trainer.torch_threads))
+    seed = int(cfg.seed)
+    seed_everything(seed)
+    env = make_env(cfg)
+    eval_env = make_env(cfg)
+    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+    assert obs_shape is not None and act_shape is not None
+    obs_dim, act_dim = obs_shape[0], act_shape[0]
+    agent = make_agent(cfg, obs_dim, act_dim)
+    if type(agent) is not DDPG or agent.backend != "manual":
+        raise ConfigError("agent: a population trains DDPG with backend manual only")
+    trainer = Trainer(
+        env=env,
+        eval_env=eval_env,
+        agent=agent,
+        buffer=make_buffer(cfg, obs_dim, act_dim),
+        noise=make_noise_from_cfg(cfg, act_dim),
+        settings=make_settings(cfg),
+        run_dir=run_dir,
+        seed=seed,
+    )
+    container = cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True))
+    layout = {
+        **env.world.to_dict(),
+        "start": list(cfg.env.start),
+        "target": list(cfg.env.target),
+        "d0": float(cfg.env.d0),
+        "layout_seed": int(cfg.env.obstacles.layout_seed),
+    }
+    write_json(run_dir / "layout.json", layout)
+    logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)
+    return Member(
+        cfg=cfg,
+        container=container,
+        run_dir=run_dir,
+        trainer=trainer,
+        logger=logger,
+        started=started,
+        rng_states=(torch.get_rng_state(), random.getstate()),
+    )

@@ -1,0 +1,223 @@
+"""Population training computes, for every member, exactly what its single run computes, and
+writes the same run directory; the launcher groups compatible sweep jobs."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+from conftest import TINY, run_cli
+from omegaconf import DictConfig
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from test_speed_equivalence import make_batch, tensors
+
+from omniexp.agents.ddpg import DDPG
+from omniexp.population.launcher import check_settings, plan, population_key
+from omniexp.population.learner import PopulationDDPG, _lr_runs
+from omniexp.population.member import build_member
+from omniexp.population.trainer import PopulationTrainer
+from omniexp.run import code_version
+from omniexp.run import train as single_run
+
+#: Values that measure time, not what was computed.
+TIMING = {"wall_time_s", "steps_per_second"}
+
+
+def test_stacked_learner_matches_single_agents_bit_for_bit() -> None:
+    lrs = [(1e-4, 1e-3), (1e-4, 1e-3), (3e-4, 1e-3), (1e-4, 2e-3)]
+
+    def agent(k: int) -> DDPG:
+        torch.manual_seed(k)
+        return DDPG(3, 3, actor_lr=lrs[k][0], critic_lr=lrs[k][1])
+
+    singles = [agent(k) for k in range(len(lrs))]
+    members = [agent(k) for k in range(len(lrs))]
+    population = PopulationDDPG(members)
+    rngs = [np.random.default_rng(k) for k in range(len(lrs))]
+    for _ in range(6):
+        batches = [make_batch(r) for r in rngs]
+        assert population.update(batches) == [
+            a.update(b) for a, b in zip(singles, batches, strict=True)
+        ]
+    for single, member in zip(singles, members, strict=True):
+        a, b = tensors(single), tensors(member)
+        assert all(torch.equal(a[k], b[k]) for k in a), [
+            k for k in a if not torch.equal(a[k], b[k])
+        ]
+        assert member.updates == single.updates == 6
+    obs = np.random.default_rng(0).uniform(0, 10, (len(lrs), 3)).astype(np.float32)
+    greedy = population.act(obs)
+    assert greedy.shape == (len(lrs), 3)
+    np.testing.assert_array_equal(
+        greedy, np.stack([a.act(o) for a, o in zip(singles, obs, strict=True)])
+    )
+    assert not torch.equal(members[0].actor.net[0].weight, members[1].actor.net[0].weight)
+
+
+def test_population_refuses_incompatible_agents() -> None:
+    with pytest.raises(ValueError, match=r"agent\.gamma"):
+        PopulationDDPG([DDPG(3, 3), DDPG(3, 3, gamma=0.99)])
+    with pytest.raises(ValueError, match="backend must be manual"):
+        PopulationDDPG([DDPG(3, 3, backend="autograd")])
+    with pytest.raises(ValueError, match="network shape"):
+        PopulationDDPG([DDPG(3, 3), DDPG(3, 3, actor_hidden=(16,))])
+
+
+def test_lr_runs_and_plan() -> None:
+    assert _lr_runs([1.0, 1.0, 2.0, 1.0]) == [(0, 2, 1.0), (2, 3, 2.0), (3, 4, 1.0)]
+    lr = [(1e-4, 1e-3)] * 7
+    keys = ["a", "a", None, "a", "b", "a", "a"]
+    tasks = plan(keys, lr, size=2, processes=2)
+    assert sorted(i for t in tasks for i in t) == list(range(7))
+    assert [2] in tasks and [4] in tasks  # the incompatible job and the group of one
+    assert sorted(len(t) for t in tasks) == [1, 1, 1, 2, 2]  # five 'a' jobs in at most 2 each
+    # a small group is still split over the processes
+    assert sorted(len(t) for t in plan(["a"] * 4, lr[:4], size=16, processes=2)) == [2, 2]
+    # equal learning rates end up next to each other
+    lrs = [(1e-4, 1e-3), (1e-4, 2e-3), (1e-4, 1e-3), (1e-4, 2e-3)]
+    assert plan(["a"] * 4, lrs, size=4, processes=1) == [[0, 2, 1, 3]]
+
+
+def test_population_key(compose_cfg: Callable[..., DictConfig]) -> None:
+    base = population_key(compose_cfg("seed=0"))
+    assert base is not None
+    for varied in ("seed=3", "reward.k3=20", "agent.critic_lr=0.002", "agent.noise.sigma0=0.3"):
+        assert population_key(compose_cfg(varied)) == base, varied
+    assert population_key(compose_cfg("trainer.total_steps=10")) != base
+    assert population_key(compose_cfg("agent=td3")) is None
+    assert population_key(compose_cfg("trainer.resume=true")) is None
+
+
+def test_launcher_settings_are_checked() -> None:
+    assert check_settings(4, 2) == (4, 2)
+    with pytest.raises(ValueError, match=r"hydra\.launcher\.population_size: must be an integer"):
+        check_settings(0, 2)
+    with pytest.raises(ValueError, match=r"hydra\.launcher\.processes"):
+        check_settings(2, "two")
+
+
+def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    acc = EventAccumulator(str(run_dir / "tb"), size_guidance={"scalars": 0}).Reload()
+    return {
+        tag: [(e.step, e.value) for e in acc.Scalars(tag)]
+        for tag in acc.Tags()["scalars"]
+        if tag != "charts/sps" and not tag.endswith(tuple(TIMING))
+    }
+
+
+def assert_same_state(a: Any, b: Any, path: str = "") -> None:
+    """Nested checkpoint states are equal (tensors and arrays bit for bit)."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for key in a:
+            if key not in ("wall_time", *TIMING):
+                assert_same_state(a[key], b[key], f"{path}.{key}")
+    elif isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), path
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_array_equal(a, b, err_msg=path)
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same_state(x, y, f"{path}[{i}]")
+    else:
+        assert a == b, path
+
+
+def test_members_write_what_their_single_runs_write(
+    compose_cfg: Callable[..., DictConfig], tmp_path: Path
+) -> None:
+    """Seeds, reward coefficients and learning rates differ; every member's directory holds the
+    same numbers as the single run of its config (timings aside)."""
+    variants = [
+        ["seed=0"],
+        ["seed=1", "reward.k3=20"],
+        ["seed=2", "agent.critic_lr=0.002", "agent.noise.sigma0=0.3"],
+    ]
+    cfgs = [compose_cfg(*TINY, "trainer.eval_images=true", *v) for v in variants]
+    members = []
+    for i, cfg in enumerate(cfgs):
+        (tmp_path / f"single{i}").mkdir()
+        single_run(cfg, tmp_path / f"single{i}")
+        (tmp_path / f"member{i}").mkdir()
+        members.append(build_member(cfg, tmp_path / f"member{i}"))
+    finals = PopulationTrainer(members).train()
+    for m, final in zip(members, finals, strict=True):
+        assert final is not None
+        m.finish(final, code_version())
+    for i in range(len(cfgs)):
+        single, member = tmp_path / f"single{i}", tmp_path / f"member{i}"
+        a, b = (json.loads((d / "metrics.json").read_text()) for d in (single, member))
+        assert {k: v for k, v in a.items() if k not in TIMING} == {
+            k: v for k, v in b.items() if k not in TIMING
+        }
+        assert json.loads((member / "status.json").read_text())["status"] == "ok"
+        for name in ("evaluations.jsonl", "layout.json"):
+            assert (single / name).read_text() == (member / name).read_text(), name
+        np.testing.assert_array_equal(
+            np.load(single / "final_path.npy"), np.load(member / "final_path.npy")
+        )
+        assert_same_state(
+            torch.load(single / "checkpoints/last.pt", weights_only=False),
+            torch.load(member / "checkpoints/last.pt", weights_only=False),
+        )
+        sa, sb = scalars(single), scalars(member)
+        assert sa == sb
+        assert {"losses/critic_loss", "eval/final_position_error", "train/return"} <= sa.keys()
+    # the members really differ from one another
+    m0, m1 = (json.loads((tmp_path / f"member{i}/metrics.json").read_text()) for i in (0, 1))
+    assert m0["return"] != m1["return"]
+
+
+def test_a_diverging_member_fails_alone(
+    compose_cfg: Callable[..., DictConfig], tmp_path: Path
+) -> None:
+    cfgs = [
+        compose_cfg(*TINY, "seed=0"),
+        compose_cfg(*TINY, "seed=1", "agent.critic_lr=1e30", "agent.actor_lr=1e30"),
+    ]
+    members = []
+    for i, cfg in enumerate(cfgs):
+        (tmp_path / f"m{i}").mkdir()
+        members.append(build_member(cfg, tmp_path / f"m{i}"))
+    finals = PopulationTrainer(members).train()
+    assert finals[0] is not None and finals[1] is None
+    members[0].finish(finals[0], "test")
+    assert json.loads((tmp_path / "m0/status.json").read_text())["status"] == "ok"
+    status = json.loads((tmp_path / "m1/status.json").read_text())
+    assert status["status"] == "failed"
+    assert "non-finite" in status["error"]
+    assert members[0].trainer.step == 300
+
+
+@pytest.mark.slow
+def test_sweep_with_population_launcher(tmp_path: Path) -> None:
+    """An ordinary -m sweep: the DDPG jobs train as one population (in a worker process), the
+    TD3 jobs run one by one as usual; every job directory is complete."""
+    sweep = tmp_path / "sweep"
+    proc = run_cli(
+        "-m",
+        "hydra/launcher=population",
+        "hydra.launcher.processes=2",
+        *TINY,
+        "seed=0,1",
+        "agent=ddpg,td3",
+        f"hydra.sweep.dir={sweep}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "4 jobs as 1 populations and 2 single jobs" in proc.stdout + proc.stderr
+    dirs = sorted(p.parent for p in sweep.glob("**/status.json"))
+    assert len(dirs) == 4
+    for d in dirs:
+        assert json.loads((d / "status.json").read_text())["status"] == "ok", d
+        for name in ("layout.json", "metrics.json", "evaluations.jsonl", "final_path.npy"):
+            assert (d / name).exists(), (d, name)
+        assert (d / ".hydra" / "config.yaml").exists()
+        assert (d / "checkpoints" / "last.pt").exists()
+        assert list((d / "tb").glob("events.out.tfevents.*"))

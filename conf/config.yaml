@@ -9,7 +9,7 @@ defaults:
   - network: paper
   - agent: ddpg
   - trainer: default
-  - method: null             # paper_proposed | paper_previous: sets the four groups above
+  - method: null               # paper_proposed | paper_previous: sets the four groups above
   - _self_
   - experiment: null
   - hparams_search: null
@@ -18,6 +18,8 @@ defaults:
 # env.obstacles.layout_seed, so that seeds can vary with the layout fixed.
 seed: 0
 
+# Launchers for -m sweeps (conf/hydra/launcher/): basic (default, one job after another),
+# parallel (joblib, 2 local processes), submitit (local subprocesses), slurm (a cluster).
 hydra:
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
@@ -26,6 +28,7 @@ hydra:
     # readable job folders: the overrides except the seed, then the seed
     subdir: ${omniexp_job_dir:${hydra.job.override_dirname},${seed}}
   job:
+    name: omniexp              # Slurm job name, <run dir>/omniexp.log, the --help header
     chdir: false
     config:
       override_dirname:

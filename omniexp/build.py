@@ -59,9 +59,11 @@ def _named(nodes: Any, key: str, kind: type) -> dict[str, Any]:
     }
 
 
-def make_env(cfg: DictConfig, render_mode: str | None = None) -> OmniPoseEnv:
+def make_env(
+    cfg: DictConfig, render_mode: str | None = None, evaluation: bool = False
+) -> OmniPoseEnv:
     """The env described by ``cfg.env``, ``cfg.state``, ``cfg.action``, ``cfg.reward`` and
-    ``cfg.termination``."""
+    ``cfg.termination``. An ``evaluation`` env always starts from ``env.start``."""
     e = cfg.env
     try:
         kin = Kinematics(
@@ -92,6 +94,7 @@ def make_env(cfg: DictConfig, render_mode: str | None = None) -> OmniPoseEnv:
             obstacle_diameter_range=list(obstacles.diameter_range),
             layout_seed=int(obstacles.layout_seed),
             clearance=float(obstacles.clearance),
+            random_start_prob=0.0 if evaluation else float(e.get("random_start_prob", 0.0)),
             render_mode=render_mode,
         )
     except ConfigError:

@@ -49,6 +49,7 @@ class EnvConfig:
     target: list[float] = MISSING
     d0: float = MISSING
     max_episode_steps: int = MISSING
+    random_start_prob: float = 0.0  # exploring starts for training episodes (not the paper)
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
 

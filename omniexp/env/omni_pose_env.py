@@ -161,8 +161,11 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     (> 0), ``max_episode_steps`` (>= 1), obstacles either ``obstacles`` (explicit list of
     (x, y, radius) [m]) or sampled from ``obstacle_count``, ``obstacle_diameter_range`` [m],
     ``layout_seed`` and ``clearance`` [m] (>= 0, free space kept around start and target
-    beyond L); ``render_mode`` (None or ``"rgb_array"``). Bad values raise ValueError naming
-    the config key.
+    beyond L); ``random_start_prob`` (in [0, 1]: the chance that an episode starts from a
+    uniformly drawn collision-free pose with a uniform orientation instead of ``start`` —
+    exploring starts, 0 in the paper presets; drawn from the env's seeded ``np_random``);
+    ``render_mode`` (None or ``"rgb_array"``). Bad values raise ValueError naming the
+    config key.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012
@@ -188,6 +191,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         obstacle_diameter_range: Sequence[float] = (1.5, 2.5),
         layout_seed: int = 0,
         clearance: float = DEFAULT_CLEARANCE,
+        random_start_prob: float = 0.0,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -217,6 +221,9 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self.max_episode_steps = int(max_episode_steps)
         self.reward_scale = float(reward_scale)
         self.render_mode = render_mode
+        if not 0.0 <= random_start_prob <= 1.0:
+            raise ValueError(f"env.random_start_prob: must be in [0, 1], got {random_start_prob}")
+        self.random_start_prob = float(random_start_prob)
         robot_radius = self.kinematics.body_radius
         self.start = self._pose_from_config("start", start, width, height, robot_radius)
         self.target = self._pose_from_config("target", target, width, height, robot_radius)
@@ -313,6 +320,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
                     self._check_free(key, pose)
                     setattr(self, key, pose)
         x, y, theta = (float(v) for v in self.start)
+        if self.random_start_prob > 0 and self.np_random.random() < self.random_start_prob:
+            x, y, theta = self._random_pose()
         self._set_pose((x, y, theta))
         self._steps = 0
         tx, ty, ttheta = self._target_floats
@@ -387,9 +396,20 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # -- checkpointing -----------------------------------------------------------------
 
+    def _random_pose(self, margin: float = 0.2, max_tries: int = 1000) -> tuple[float, float, float]:
+        """A uniform pose whose disc keeps ``margin`` [m] from walls and obstacles."""
+        r = self.world.robot_radius + margin
+        w, h = self.world.width, self.world.height
+        for _ in range(max_tries):
+            x, y = self.np_random.uniform(r, w - r), self.np_random.uniform(r, h - r)
+            if self.world.obstacle_clearance(np.array([[x, y]]))[0] > margin:
+                return float(x), float(y), float(self.np_random.uniform(-math.pi, math.pi))
+        return tuple(float(v) for v in self.start)  # type: ignore[return-value]
+
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue the current episode exactly (for checkpoints)."""
         return {
+            "np_random": self.np_random.bit_generator.state,
             "pose": np.array(self._pose),
             "steps": self._steps,
             "region_entered": self._region_entered,
@@ -408,6 +428,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self._path = [(px, py, pt) for px, py, pt in path.tolist()]
         self.start = np.asarray(state["start"], dtype=float).copy()
         self.target = np.asarray(state["target"], dtype=float)
+        if "np_random" in state:
+            self.np_random.bit_generator.state = state["np_random"]
 
     def observe(self) -> np.ndarray:
         """The observation of the current pose."""

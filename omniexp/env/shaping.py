@@ -1,0 +1,55 @@
+"""Reward terms beyond the paper's Eq. 8-9, for the learning-quality work.
+
+They follow the minimum-time formulation: progress toward the target pose is paid as it is
+made, reaching the pose (within a tolerance) pays a bonus and ends the episode through the
+``pose_reached`` termination rule. None of them is used by the ``paper`` presets.
+"""
+
+from __future__ import annotations
+
+import math
+
+from omniexp.env.rewards import RewardTerm
+from omniexp.env.transition import Transition
+
+
+def _wrap(angle: float) -> float:
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+class PoseProgress(RewardTerm):
+    """``k_d (d_prev - d) + k_theta (|e_prev| - |e|)``: progress in position [m] and in
+    wrapped orientation error e [rad] over one step (Ng et al. 1999 shaping, gamma = 1)."""
+
+    def __init__(self, k_d: float = 10.0, k_theta: float = 2.0) -> None:
+        for key, value in (("k_d", k_d), ("k_theta", k_theta)):
+            if not value >= 0:
+                raise ValueError(f"reward.{key}: must be >= 0, got {value}")
+        self.k_d, self.k_theta = float(k_d), float(k_theta)
+
+    def __call__(self, t: Transition) -> float:
+        prev_error = abs(_wrap(t.target[2] - t.prev_pose[2]))
+        return self.k_d * (t.prev_distance - t.distance) + self.k_theta * (
+            prev_error - abs(t.orientation_error)
+        )
+
+
+class PoseReachedBonus(RewardTerm):
+    """``value`` on the step position and orientation are both within tolerance."""
+
+    def __init__(
+        self, value: float = 100.0, position_tol: float = 0.01, orientation_tol_deg: float = 0.5
+    ) -> None:
+        if not position_tol > 0:
+            raise ValueError(f"reward.position_tol: must be > 0, got {position_tol}")
+        if not orientation_tol_deg > 0:
+            raise ValueError(f"reward.orientation_tol_deg: must be > 0, got {orientation_tol_deg}")
+        self.value = float(value)
+        self.position_tol = float(position_tol)
+        self.orientation_tol = math.radians(orientation_tol_deg)
+
+    def __call__(self, t: Transition) -> float:
+        reached = (
+            t.distance <= self.position_tol and abs(t.orientation_error) <= self.orientation_tol
+        )
+        return self.value if reached else 0.0

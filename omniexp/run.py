@@ -95,7 +95,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     seed = int(cfg.seed)
     seed_everything(seed)
     env = make_env(cfg)
-    eval_env = make_env(cfg)
+    eval_env = make_env(cfg, evaluation=True)
     obs_dim = env.observation_space.shape[0]
     act_dim = env.action_space.shape[0]
     agent = make_agent(cfg, obs_dim, act_dim)

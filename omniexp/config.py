@@ -93,6 +93,7 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("env.height", _gt(0), "> 0 (metres)"),
     ("env.d0", _gt(0), "> 0 (metres)"),
     ("env.max_episode_steps", _int_ge(1), "an integer >= 1"),
+    ("env.random_start_prob", lambda v: _is_num(v) and 0 <= v <= 1, "in [0, 1]"),
     ("env.kinematics.variant", *_VARIANT),
     ("env.kinematics.wheel_radius", _gt(0), "> 0 (metres)"),
     ("env.kinematics.body_radius", _gt(0), "> 0 (metres)"),

@@ -149,6 +149,7 @@ def test_unknown_group_option_lists_the_allowed_ones() -> None:
         ("env.height=0", "env.height"),
         ("env.d0=-0.5", "env.d0"),
         ("env.max_episode_steps=0", "env.max_episode_steps"),
+        ("env.random_start_prob=1.5", "env.random_start_prob"),
         ("env.kinematics.wheel_radius=0", "env.kinematics.wheel_radius"),
         ("env.kinematics.body_radius=-0.1", "env.kinematics.body_radius"),
         ("env.kinematics.wheel_limit=0", "env.kinematics.wheel_limit"),

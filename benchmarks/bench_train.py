@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import multiprocessing
 import platform
 import resource
 import statistics
@@ -33,11 +34,14 @@ from typing import Any
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 
 from omniexp.agents.ddpg import DDPG
 from omniexp.agents.noise import make_noise
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.env.omni_pose_env import OmniPoseEnv
+from omniexp.population.member import Member
+from omniexp.population.trainer import PopulationTrainer
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer, TrainerSettings
 
@@ -95,46 +99,103 @@ def make_agent(backend: str) -> DDPG:
 Rates = dict[str, float]
 
 
+def make_trainer(backend: str, seed: int, run_dir: str) -> Trainer:
+    """omniexp's Trainer on the paper's setup, ``learning_starts`` steps budgeted (the
+    warm-up); raise ``trainer.s.total_steps`` to go on. Its greedy evaluation runs on a 1-step
+    eval env (SB3 does no such work), TensorBoard logging stays on (log_interval 250)."""
+    torch.manual_seed(seed)
+    warm = PAPER["learning_starts"]
+    settings = TrainerSettings(
+        total_steps=warm,
+        learning_starts=warm,
+        batch_size=PAPER["batch_size"],
+        updates_per_step=1,
+        eval_interval=0,
+        checkpoint_interval=0,
+        log_interval=250,
+        progress=False,
+        eval_images=False,
+    )
+    return Trainer(
+        env=OmniPoseEnv(),
+        eval_env=OmniPoseEnv(max_episode_steps=1),
+        agent=make_agent(backend),
+        buffer=ReplayBuffer(PAPER["buffer_size"], OBS_DIM, ACT_DIM),
+        noise=make_noise("gaussian", ACT_DIM, PAPER["noise_sigma"], 0.995, "episode", 0.0),
+        settings=settings,
+        run_dir=run_dir,
+        seed=seed,
+    )
+
+
 def omniexp_variant(backend: str) -> Callable[[int, int], Rates]:
-    """omniexp's Trainer with the ``backend`` learner. The learning phase is timed around
-    ``Trainer.train``; its final greedy evaluation runs on a 1-step eval env (not measured
-    work for SB3 either), TensorBoard logging stays on (log_interval 250)."""
+    """omniexp's Trainer with the ``backend`` learner; the learning phase is timed around
+    ``Trainer.train``."""
 
     def run(steps: int, seed: int) -> Rates:
-        torch.manual_seed(seed)
-        warm = PAPER["learning_starts"]
-        settings = TrainerSettings(
-            total_steps=warm,
-            learning_starts=warm,
-            batch_size=PAPER["batch_size"],
-            updates_per_step=1,
-            eval_interval=0,
-            checkpoint_interval=0,
-            log_interval=250,
-            progress=False,
-            eval_images=False,
-        )
-        noise = make_noise("gaussian", ACT_DIM, PAPER["noise_sigma"], 0.995, "episode", 0.0)
         with tempfile.TemporaryDirectory() as tmp:
-            trainer = Trainer(
-                env=OmniPoseEnv(),
-                eval_env=OmniPoseEnv(max_episode_steps=1),
-                agent=make_agent(backend),
-                buffer=ReplayBuffer(PAPER["buffer_size"], OBS_DIM, ACT_DIM),
-                noise=noise,
-                settings=settings,
-                run_dir=tmp,
-                seed=seed,
-            )
+            trainer = make_trainer(backend, seed, tmp)
             logger = RunLogger(Path(tmp) / "tb")
             try:
                 trainer.train(logger)  # the random-action warm-up, not timed
-                settings.total_steps = warm + steps
+                trainer.s.total_steps += steps
                 with Timer() as t:
                     trainer.train(logger)
             finally:
                 logger.close()
         return t.rates(steps)
+
+    return run
+
+
+def _population_worker(args: tuple[int, int, int]) -> dict[str, float]:
+    """One process: a population of ``size`` members (seeds ``seed``..) for ``steps``
+    learning steps after the untimed warm-up; returns its wall and CPU seconds."""
+    size, steps, seed = args
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        members = []
+        for k in range(size):
+            run_dir = Path(tmp) / str(k)
+            trainer = make_trainer("manual", seed + k, str(run_dir))
+            members.append(
+                Member(
+                    cfg=OmegaConf.create({}),
+                    container={},
+                    run_dir=run_dir,
+                    trainer=trainer,
+                    logger=RunLogger(run_dir / "tb"),
+                    started=time.time(),
+                    rng_states=(torch.get_rng_state(), None),
+                )
+            )
+        population = PopulationTrainer(members)
+        try:
+            population.train()  # warm-up
+            for m in members:
+                m.trainer.s.total_steps += steps
+            with Timer() as t:
+                population.train()
+        finally:
+            for m in members:
+                m.logger.close()
+    return {"wall": t.wall, "cpu": t.cpu}
+
+
+def population_variant(size: int, processes: int) -> Callable[[int, int], Rates]:
+    """``processes`` forked processes, each training a population of ``size`` agents (one
+    batched update per step for all, each agent its own env, noise and buffer), started
+    together; agent-steps per wall second (slowest process) and per CPU second."""
+
+    def run(steps: int, seed: int) -> Rates:
+        args = [(size, steps, 1000 * seed + size * p) for p in range(processes)]
+        with multiprocessing.get_context("fork").Pool(processes) as pool:
+            times = pool.map(_population_worker, args)
+        n = size * processes * steps
+        return {
+            "wall": n / max(t["wall"] for t in times),
+            "cpu": n / sum(t["cpu"] for t in times),
+        }
 
     return run
 
@@ -183,6 +244,7 @@ VARIANTS: dict[str, Callable[[int, int], Rates]] = {
     "omniexp": omniexp_variant("manual"),
     "omniexp_autograd": omniexp_variant("autograd"),
     "sb3": sb3_run,
+    "population": population_variant(8, 2),
 }
 
 # -- components ----------------------------------------------------------------------------
@@ -293,15 +355,25 @@ def matmul_gflops() -> dict[str, float]:
     return {"peak_1024": peak, "update_shapes": at_shape}
 
 
-def peak_traced_mb(fn: Callable[[], object]) -> float:
-    """Peak Python + numpy heap [MB] traced while ``fn`` runs (torch's allocator is not
-    traced; the process's peak RSS is reported separately)."""
+def _memory_probe(args: tuple[str, int]) -> dict[str, float]:
+    """In a fresh (spawned) process: 300 learning steps of variant ``name``; its peak RSS
+    [MB] (for a population: one worker, ``size`` agents) and the peak Python + numpy heap
+    traced by tracemalloc [MB] (torch's allocator is not traced)."""
+    name, size = args
+    torch.set_num_threads(1)
+    warnings.filterwarnings("ignore")
     tracemalloc.start()
-    try:
-        fn()
-        return tracemalloc.get_traced_memory()[1] / 1e6
-    finally:
-        tracemalloc.stop()
+    if name == "population":
+        _population_worker((size, 300, 0))
+    else:
+        VARIANTS[name](300, 0)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {"peak_rss_mb": rss, "traced_peak_mb": tracemalloc.get_traced_memory()[1] / 1e6}
+
+
+def peak_memory(name: str, size: int) -> dict[str, float]:
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.map(_memory_probe, [(name, size)])[0]
 
 
 # -- main ----------------------------------------------------------------------------------
@@ -314,8 +386,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument(
         "--variants", default=",".join(VARIANTS), help=f"comma list of {', '.join(VARIANTS)}"
     )
+    parser.add_argument("--population-size", type=int, default=8, help="agents per process (8)")
+    parser.add_argument("--processes", type=int, default=2, help="population processes (2)")
     parser.add_argument("--out", default="benchmarks/results/train.json", help="JSON path")
     args = parser.parse_args(argv)
+    if args.population_size < 1 or args.processes < 1:
+        parser.error("--population-size and --processes: must be >= 1")
+    VARIANTS["population"] = population_variant(args.population_size, args.processes)
     names = [v for v in args.variants.split(",") if v]
     unknown = sorted(set(names) - set(VARIANTS))
     if unknown or args.rounds < 1 or args.steps < 1:
@@ -356,8 +433,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     flops = flops_per_update(OBS_DIM, ACT_DIM, PAPER["hidden"], PAPER["batch_size"])
     gflops = matmul_gflops()
     limit = {k: v * 1e9 / flops for k, v in gflops.items()}
-    memory = {f"{n}_traced_peak_mb": peak_traced_mb(lambda n=n: VARIANTS[n](300, 0)) for n in names}
-    memory["process_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    memory = {n: peak_memory(n, args.population_size) for n in names}
 
     result: dict[str, Any] = {
         "command": " ".join([Path(sys.argv[0]).name, *(argv or sys.argv[1:])]),
@@ -368,7 +444,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "numpy": np.__version__,
             "torch_threads": torch.get_num_threads(),
         },
-        "setup": {**PAPER, "timed_steps": args.steps, "rounds": args.rounds},
+        "setup": {
+            **PAPER,
+            "timed_steps": args.steps,
+            "rounds": args.rounds,
+            "population_size": args.population_size,
+            "population_processes": args.processes,
+        },
         "env_steps_per_s": {"median": median, "per_round": per_round},
         "components": components,
         "flops_per_update": flops,
@@ -398,7 +480,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 def summarise(res: dict[str, Any]) -> None:
     med = res["env_steps_per_s"]["median"]
-    print("\nenv steps/s, median over rounds, one update per step (wall clock | CPU time):")
+    print(
+        "\nenv steps/s (population: agent-steps/s, all processes), median over rounds, one "
+        "update per step (wall clock | per CPU second):"
+    )
     for name, v in med.items():
         line = f"  {name:<17} {v['wall']:8.0f} | {v['cpu']:8.0f}"
         ratio = res.get("ratio_vs_sb3", {}).get(name)
@@ -419,7 +504,13 @@ def summarise(res: dict[str, Any]) -> None:
         f"peak, {g['update_shapes']:.0f} at the update's shapes -> FLOP-bound limit "
         f"{lim['peak_1024']:.0f} / {lim['update_shapes']:.0f} updates/s"
     )
-    print("memory: " + ", ".join(f"{k} {v:.1f}" for k, v in res["memory"].items()))
+    print(
+        "peak memory of one process (RSS | traced Python+numpy heap) [MB]: "
+        + ", ".join(
+            f"{k} {v['peak_rss_mb']:.0f} | {v['traced_peak_mb']:.1f}"
+            for k, v in res["memory"].items()
+        )
+    )
 
 
 if __name__ == "__main__":

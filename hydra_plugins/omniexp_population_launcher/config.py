@@ -13,7 +13,7 @@ class PopulationLauncherConf:
     _target_: str = (
         "hydra_plugins.omniexp_population_launcher.population_launcher.PopulationLauncher"
     )
-    population_size: int = 16
+    population_size: int = 8
     processes: int = 2
 
 

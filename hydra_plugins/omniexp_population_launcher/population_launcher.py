@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 class PopulationLauncher(Launcher):
     """Hydra launcher: ``python -m omniexp.run -m hydra/launcher=population ...``."""
 
-    def __init__(self, population_size: int = 16, processes: int = 2) -> None:
+    def __init__(self, population_size: int = 8, processes: int = 2) -> None:
         from omniexp.population.launcher import check_settings
 
         self.population_size, self.processes = check_settings(population_size, processes)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -52,7 +53,7 @@ class FlatParams:
         self.params = params
 
 
-Activation = tuple[Callable[[Tensor], Tensor], Callable[[Tensor, Tensor, Tensor], Tensor]]
+Activation = tuple[Callable[[Tensor], Tensor], Callable[[Tensor, Any, Tensor], Tensor]]
 
 
 def _identity_backward(grad: Tensor, z: Tensor, h: Tensor) -> Tensor:
@@ -61,12 +62,31 @@ def _identity_backward(grad: Tensor, z: Tensor, h: Tensor) -> Tensor:
 
 #: forward f(z) -> h and backward (grad_h, z, h) -> grad_z, as autograd computes them.
 ACTIVATIONS: dict[type[nn.Module], Activation] = {
-    nn.Tanh: (torch.tanh, lambda g, z, h: aten.tanh_backward(g, h)),
-    nn.ReLU: (torch.relu, lambda g, z, h: aten.threshold_backward(g, h, 0)),
-    nn.ELU: (nn.functional.elu, lambda g, z, h: aten.elu_backward(g, 1.0, 1, 1, False, z)),
-    nn.SiLU: (nn.functional.silu, lambda g, z, h: aten.silu_backward(g, z)),
+    nn.Tanh: (torch.tanh, lambda g, z, h: aten.tanh_backward.default(g, h)),
+    nn.ReLU: (torch.relu, lambda g, z, h: aten.threshold_backward.default(g, h, 0)),
+    nn.ELU: (
+        nn.functional.elu,
+        lambda g, z, h: aten.elu_backward.default(g, 1.0, 1, 1, False, z),
+    ),
+    nn.SiLU: (nn.functional.silu, lambda g, z, h: aten.silu_backward.default(g, z)),
     nn.Identity: (lambda z: z, _identity_backward),
 }
+
+
+#: In-place forms of activations whose backward needs only the output h (not z): the
+#: pre-activation buffer is overwritten, one allocation fewer per layer, same numbers.
+IN_PLACE: dict[Callable[[Tensor], Tensor], Callable[[Tensor], Tensor]] = {
+    torch.tanh: torch.tanh_,
+    torch.relu: torch.relu_,
+}
+
+
+def activate(act: Activation, z: Tensor) -> tuple[Tensor | None, Tensor]:
+    """(z or None if no longer needed, h = f(z)); ``z`` may be overwritten."""
+    in_place = IN_PLACE.get(act[0])
+    if in_place is not None:
+        return None, in_place(z)
+    return z, act[0](z)
 
 
 @dataclass
@@ -76,6 +96,9 @@ class _Layer:
     grad_weight: Tensor
     grad_bias: Tensor
     act: Activation
+
+    def __post_init__(self) -> None:
+        self.weight_t = self.weight.t()  # (in, out), the same storage
 
 
 class MLPKernel:
@@ -105,31 +128,38 @@ class MLPKernel:
                 )
             )
 
-    def forward(self, x: Tensor) -> tuple[Tensor, list[Tensor]]:
-        """Output (B, out) and the cache [x, z1, h1, z2, h2, ...] for :meth:`backward`."""
-        cache = [x]
+    def forward(self, x: Tensor) -> tuple[Tensor, list[Tensor | None]]:
+        """Output (B, out) and the cache [x, z1, h1, z2, h2, ...] for :meth:`backward`
+        (z is None where the activation's backward does not need it)."""
+        cache: list[Tensor | None] = [x]
         for layer in self.layers:
-            z = torch.addmm(layer.bias, x, layer.weight.t())
-            x = layer.act[0](z)
+            z, x = activate(layer.act, torch.addmm(layer.bias, x, layer.weight_t))
             cache += [z, x]
         return x, cache
 
     def predict(self, x: Tensor) -> Tensor:
         """Output only (no cache)."""
         for layer in self.layers:
-            x = layer.act[0](torch.addmm(layer.bias, x, layer.weight.t()))
+            x = activate(layer.act, torch.addmm(layer.bias, x, layer.weight_t))[1]
         return x
 
     def backward(
-        self, cache: list[Tensor], grad: Tensor, *, params: bool = True, inputs: bool = False
+        self,
+        cache: list[Tensor | None],
+        grad: Tensor,
+        *,
+        params: bool = True,
+        inputs: bool = False,
     ) -> Tensor | None:
         """Back-propagate ``grad`` (B, out). With ``params``, writes dL/dW and dL/db into the
         ``.grad`` views (overwriting them); with ``inputs``, returns dL/dx (B, in)."""
         for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
-            grad = layer.act[1](grad, cache[2 * i + 1], cache[2 * i + 2])
+            h, x_in = cache[2 * i + 2], cache[2 * i]
+            assert h is not None and x_in is not None
+            grad = layer.act[1](grad, cache[2 * i + 1], h)
             if params:
-                torch.mm(grad.t(), cache[2 * i], out=layer.grad_weight)
+                torch.mm(grad.t(), x_in, out=layer.grad_weight)
                 torch.sum(grad, 0, out=layer.grad_bias)
             if i > 0 or inputs:
                 grad = torch.mm(grad, layer.weight)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from omniexp.agents.manual import Activation, MLPKernel
+from omniexp.agents.manual import Activation, MLPKernel, activate
 
 
 @dataclass
@@ -118,35 +118,43 @@ class StackedMLP:
         one, batched = _OPS[op]
         if self._batched_is_exact(op, i, args[0].shape[1]):
             return batched(*args)
-        return torch.stack([one(*(a[m] for a in args)) for m in range(self.k)])
+        return torch.stack(
+            [one(*parts) for parts in zip(*(a.unbind(0) for a in args), strict=True)]
+        )
 
     # -- passes ------------------------------------------------------------------------------
 
-    def forward(self, x: Tensor) -> tuple[Tensor, list[Tensor]]:
+    def forward(self, x: Tensor) -> tuple[Tensor, list[Tensor | None]]:
         """Output (K, B, out) and the cache for :meth:`backward`."""
-        cache = [x]
+        cache: list[Tensor | None] = [x]
         for i, layer in enumerate(self.layers):
-            z = self._apply("forward", i, x, layer.weight, layer.bias)
-            x = layer.act[0](z)
+            z, x = activate(layer.act, self._apply("forward", i, x, layer.weight, layer.bias))
             cache += [z, x]
         return x, cache
 
     def predict(self, x: Tensor) -> Tensor:
         """Output only, (K, B, out)."""
         for i, layer in enumerate(self.layers):
-            x = layer.act[0](self._apply("forward", i, x, layer.weight, layer.bias))
+            x = activate(layer.act, self._apply("forward", i, x, layer.weight, layer.bias))[1]
         return x
 
     def backward(
-        self, cache: list[Tensor], grad: Tensor, *, params: bool = True, inputs: bool = False
+        self,
+        cache: list[Tensor | None],
+        grad: Tensor,
+        *,
+        params: bool = True,
+        inputs: bool = False,
     ) -> Tensor | None:
         """As :meth:`MLPKernel.backward`, per member: writes dL/dW, dL/db of every member into
         the stacked gradients; with ``inputs`` returns dL/dx (K, B, in)."""
         for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
-            grad = layer.act[1](grad, cache[2 * i + 1], cache[2 * i + 2])
+            h, x_in = cache[2 * i + 2], cache[2 * i]
+            assert h is not None and x_in is not None
+            grad = layer.act[1](grad, cache[2 * i + 1], h)
             if params:
-                layer.grad_weight.copy_(self._apply("grad_weight", i, grad, cache[2 * i]))
+                layer.grad_weight.copy_(self._apply("grad_weight", i, grad, x_in))
                 torch.sum(grad, 1, out=layer.grad_bias)
             if i > 0 or inputs:
                 grad = self._apply("grad_input", i, grad, layer.weight)

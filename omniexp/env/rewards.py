@@ -103,3 +103,13 @@ class ProgressReward(RewardTerm):
 
     def __call__(self, t: Transition) -> float:
         return self.k * (t.prev_distance - self.gamma * t.distance)
+
+
+class TimePenalty(RewardTerm):
+    """``-c`` per step: pays for reaching the target sooner (not in the paper)."""
+
+    def __init__(self, c: float = 1.0) -> None:
+        self.c = _non_negative("c", c)
+
+    def __call__(self, t: Transition) -> float:
+        return -self.c

@@ -197,8 +197,9 @@ def test_a_diverging_member_fails_alone(
 
 @pytest.mark.slow
 def test_sweep_with_population_launcher(tmp_path: Path) -> None:
-    """An ordinary -m sweep: the DDPG jobs train as one population (in a worker process), the
-    TD3 jobs run one by one as usual; every job directory is complete."""
+    """An ordinary -m sweep: the DDPG jobs train as populations (in worker processes), the
+    TD3 jobs run one by one as usual; a job with a bad value fails alone, recorded in its
+    status.json; every other job directory is complete."""
     sweep = tmp_path / "sweep"
     proc = run_cli(
         "-m",
@@ -207,15 +208,19 @@ def test_sweep_with_population_launcher(tmp_path: Path) -> None:
         *TINY,
         "seed=0,1",
         "agent=ddpg,td3",
+        "reward.k3=10,-1",
         f"hydra.sweep.dir={sweep}",
         cwd=tmp_path,
     )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "4 jobs as 1 populations and 2 single jobs" in proc.stdout + proc.stderr
-    dirs = sorted(p.parent for p in sweep.glob("**/status.json"))
-    assert len(dirs) == 4
-    for d in dirs:
-        assert json.loads((d / "status.json").read_text())["status"] == "ok", d
+    assert proc.returncode != 0  # failed jobs make the sweep fail at the end
+    assert "8 jobs as 2 populations and 4 single jobs" in proc.stdout + proc.stderr
+    statuses = {p.parent: json.loads(p.read_text()) for p in sorted(sweep.glob("**/status.json"))}
+    assert len(statuses) == 8
+    failed = {d for d, s in statuses.items() if s["status"] == "failed"}
+    assert {d for d in statuses if "reward.k3=-1" in str(d)} == failed
+    assert all("reward.k3" in statuses[d]["error"] for d in failed)
+    for d in set(statuses) - failed:
+        assert statuses[d]["status"] == "ok", d
         for name in ("layout.json", "metrics.json", "evaluations.jsonl", "final_path.npy"):
             assert (d / name).exists(), (d, name)
         assert (d / ".hydra" / "config.yaml").exists()

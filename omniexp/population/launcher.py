@@ -32,7 +32,7 @@ from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrid
 from hydra.types import HydraContext, TaskFunction
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from omniexp.population.member import Member, build_member
+from omniexp.population.member import Member, build_member, write_failed_status
 from omniexp.population.trainer import PopulationTrainer
 
 log = logging.getLogger(__name__)
@@ -140,7 +140,13 @@ def _run_single(ctx: _Launch, i: int) -> JobReturn:
 
 
 def _prepare(cfg: DictConfig) -> Member:
-    return build_member(cfg, Path(HydraConfig.get().runtime.output_dir))
+    """Build one member in its job directory; a failure is recorded in its status.json."""
+    run_dir, started = Path(HydraConfig.get().runtime.output_dir), time.time()
+    try:
+        return build_member(cfg, run_dir)
+    except Exception as exc:
+        write_failed_status(run_dir, exc, started)
+        raise
 
 
 def _failed(ret: JobReturn, exc: BaseException) -> JobReturn:

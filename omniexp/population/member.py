@@ -31,8 +31,8 @@ from omniexp.build import (
     make_noise_from_cfg,
     make_settings,
 )
-from omniexp.config import validate
-from omniexp.run import seed_everything, write_json
+from omniexp.config import error_line, validate
+from omniexp.run import USER_ERRORS, seed_everything, write_json
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer
 
@@ -76,15 +76,7 @@ class Member:
         self.error = exc
         self.error_traceback = "".join(traceback.format_exception(exc))
         self.logger.close()
-        write_json(
-            self.run_dir / "status.json",
-            {
-                "status": "failed",
-                "error": f"{type(exc).__name__}: {exc}".splitlines()[0],
-                "wall_time_s": time.time() - self.started,
-                "traceback": self.error_traceback,
-            },
-        )
+        write_failed_status(self.run_dir, exc, self.started)
 
     def finish(self, metrics: dict[str, Any], version: str) -> float:
         """After the loop: the single run's metrics, HParams, final checkpoint and files;
@@ -124,6 +116,22 @@ class Member:
         )
         self.metrics = metrics
         return value
+
+
+def write_failed_status(run_dir: Path, exc: BaseException, started: float) -> None:
+    """``status.json`` of a failed job, as ``omniexp.run.task`` writes it: a user error as
+    its one line, anything else with its type and traceback."""
+    if isinstance(exc, USER_ERRORS):
+        extra: dict[str, Any] = {"error": error_line(exc)}
+    else:
+        extra = {
+            "error": f"{type(exc).__name__}: {exc}".splitlines()[0],
+            "traceback": "".join(traceback.format_exception(exc)),
+        }
+    write_json(
+        run_dir / "status.json",
+        {"status": "failed", "wall_time_s": time.time() - started, **extra},
+    )
 
 
 def build_member(cfg: DictConfig, run_dir: Path) -> Member:

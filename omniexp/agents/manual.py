@@ -166,6 +166,15 @@ class MLPKernel:
         return grad if inputs else None
 
 
+def adam_denominator(
+    exp_avg_sq: Tensor, bias_correction2: float, eps: float, out: Tensor
+) -> Tensor:
+    """``(exp_avg_sq.sqrt() / bias_correction2**0.5).add_(eps)`` as torch's Adam computes it,
+    into the reused buffer ``out`` (same kernels, no new allocations)."""
+    torch.sqrt(exp_avg_sq, out=out)
+    return out.div_(bias_correction2**0.5).add_(eps)
+
+
 @dataclass
 class AdamStorage:
     """Flat Adam state: moments ``exp_avg``, ``exp_avg_sq`` (P,) and per-parameter step
@@ -201,6 +210,7 @@ class FlatAdam:
             torch.zeros(len(flat.params)),
         )
         self.exp_avg, self.exp_avg_sq = self.storage.exp_avg, self.storage.exp_avg_sq
+        self._denom = torch.empty_like(self.exp_avg_sq)
         self.steps = 0
         self.sync_in()
 
@@ -215,7 +225,7 @@ class FlatAdam:
         bias_correction1 = 1 - beta1**self.steps
         bias_correction2 = 1 - beta2**self.steps
         step_size = lr / bias_correction1
-        denom = (self.exp_avg_sq.sqrt() / bias_correction2**0.5).add_(eps)
+        denom = adam_denominator(self.exp_avg_sq, bias_correction2, eps, self._denom)
         self.flat.data.addcdiv_(self.exp_avg, denom, value=-step_size)
 
     def sync_in(self) -> None:

@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from omniexp.agents.ddpg import DDPG, NETWORKS
-from omniexp.agents.manual import AdamStorage, ManualStorage
+from omniexp.agents.manual import AdamStorage, ManualStorage, adam_denominator
 from omniexp.agents.replay import Batch
 from omniexp.population.stacked import StackedMLP
 
@@ -85,6 +85,7 @@ class PopulationDDPG:
             )
             for n in ("actor", "critic")
         }
+        self._denom = {n: torch.empty_like(s.exp_avg_sq) for n, s in self.adam.items()}
         for i, agent in enumerate(self.agents):
             agent.use_storage(
                 ManualStorage(
@@ -130,7 +131,7 @@ class PopulationDDPG:
         steps = self.steps + 1
         bias_correction1 = 1 - beta1**steps
         bias_correction2 = 1 - beta2**steps
-        denom = (s.exp_avg_sq.sqrt() / bias_correction2**0.5).add_(eps)
+        denom = adam_denominator(s.exp_avg_sq, bias_correction2, eps, self._denom[name])
         lrs = [getattr(a, f"{name}_opt").param_groups[0]["lr"] for a in self.agents]
         for start, stop, lr in _lr_runs(lrs):
             data[start:stop].addcdiv_(

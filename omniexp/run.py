@@ -38,6 +38,7 @@ from omniexp.build import (
     make_settings,
 )
 from omniexp.config import error_line, register_resolvers, validate
+from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.train.checkpoint import CheckpointError
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer
@@ -89,6 +90,17 @@ def _read_json(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
+def layout_record(cfg: DictConfig, env: OmniPoseEnv) -> dict[str, Any]:
+    """What ``layout.json`` holds: map, obstacles, start, target, d0 and the layout seed."""
+    return {
+        **env.world.to_dict(),
+        "start": list(cfg.env.start),
+        "target": list(cfg.env.target),
+        "d0": float(cfg.env.d0),
+        "layout_seed": int(cfg.env.obstacles.layout_seed),
+    }
+
+
 def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """Build everything from ``cfg``, train, and write the run's files; returns metrics."""
     torch.set_num_threads(int(cfg.trainer.torch_threads))
@@ -110,14 +122,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         seed=seed,
     )
     # Everything is built and checked: only now touch the run directory.
-    layout = {
-        **env.world.to_dict(),
-        "start": list(cfg.env.start),
-        "target": list(cfg.env.target),
-        "d0": float(cfg.env.d0),
-        "layout_seed": int(cfg.env.obstacles.layout_seed),
-    }
-    write_json(run_dir / "layout.json", layout)
+    write_json(run_dir / "layout.json", layout_record(cfg, env))
     resumed = bool(cfg.trainer.resume) and trainer.try_resume()
     logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)
     try:

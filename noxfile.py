@@ -75,4 +75,61 @@ def smoke(session: nox.Session) -> None:
 def bench(session: nox.Session) -> None:
     """Training speed vs Stable-Baselines3 DDPG, same work (benchmarks/README.md), ~3 min."""
     install(session)
+    session.run("python", "benchmarks/bench_env.py")
     session.run("python", "benchmarks/bench_train.py", *session.posargs)
+
+
+#: The sweeps behind docs/results.md: (folder under multirun/reproduce, entry module, overrides).
+REPRODUCE = [
+    ("table5", "omniexp.run", ["experiment=table5"]),
+    (
+        "table5_scaled",
+        "omniexp.run",
+        ["experiment=table5", "state.normalize=true", "reward.scale=0.01"],
+    ),
+    ("table6", "omniexp.run", ["experiment=table6", "seed=range(0,2)"]),
+    ("best", "omniexp.run", ["experiment=best", "seed=range(0,10)"]),
+    (
+        "best_layouts",
+        "omniexp.run",
+        ["experiment=best", "env.obstacles.layout_seed=range(100,110)"],
+    ),
+    (
+        "floor",
+        "omniexp.floor",
+        ["env.obstacles.layout_seed=0,100,101,102,103,104,105,106,107,108,109"],
+    ),
+    ("floor_table6", "omniexp.floor", ["env.target.2=range(30,301,30)"]),
+]
+
+
+@nox.session(python=PYTHON)
+def reproduce(session: nox.Session) -> None:
+    """docs/results.md at full budget: Tables 5 and 6, the best configuration on the paper's
+    layout and on 10 unseen layouts, the reference-controller floor, and their reports.
+
+    Long (about an hour on 2 cores with the population launcher). ``nox -s reproduce --
+    table5 best`` runs only the named sweeps; finished jobs are skipped on a re-run.
+    """
+    install(session)
+    wanted = set(session.posargs)
+    root = Path("multirun/reproduce")
+    for name, module, overrides in REPRODUCE:
+        if wanted and name not in wanted:
+            continue
+        launcher = (
+            []
+            if module == "omniexp.floor"
+            else [
+                "hydra/launcher=population",
+                "hydra.launcher.population_size=10",
+                "trainer.skip_done=true",
+                "trainer.progress=false",
+            ]
+        )
+        sweep_dir = root / name
+        session.run(
+            "python", "-m", module, "-m", *overrides, *launcher, f"hydra.sweep.dir={sweep_dir}"
+        )
+        fmt = ["--format", "paper"] if name.startswith("table") else []
+        session.run("python", "-m", "omniexp.report", str(sweep_dir), *fmt)

@@ -63,6 +63,14 @@ class StateConfig:
 
 
 @dataclass
+class ObstacleStateConfig(StateConfig):
+    """A state that senses the nearest obstacles: how many, and the range [m]."""
+
+    n_obstacles: int = 2
+    sensing_range: float = 2.0
+
+
+@dataclass
 class ActionConfig:
     """An action definition class without options."""
 
@@ -182,6 +190,7 @@ SCHEMAS: tuple[tuple[str | None, str, type], ...] = (
     (None, "base_config", RunConfig),
     ("env", "base_env", EnvConfig),
     ("state", "base_state", StateConfig),
+    ("state", "base_obstacle_state", ObstacleStateConfig),
     ("action", "base_action", ActionConfig),
     ("action", "base_heading", HeadingActionConfig),
     ("reward", "base_reward", RewardConfig),

@@ -168,3 +168,68 @@ class GoalRelativeState(StateDefinition):
             np.array([-reach, -reach, -math.pi, *low]),
             np.array([reach, reach, math.pi, *high]),
         )
+
+
+class GoalObstaclesState(GoalRelativeState):
+    """:class:`GoalRelativeState` plus range sensing of the ``n_obstacles`` nearest obstacles
+    (not in the paper, whose Eq. 5 leaves obstacles out of the state).
+
+    Per obstacle, nearest first: the vector to its nearest surface point in the robot frame,
+    of length min(gap, ``sensing_range``) [m] (gap = clearance between the discs), and the
+    proximity max(0, 1 - gap / ``sensing_range``). Missing obstacles read (0, 0, 0).
+    """
+
+    def __init__(
+        self, normalize: bool = False, n_obstacles: int = 2, sensing_range: float = 2.0
+    ) -> None:
+        if n_obstacles < 1:
+            raise ValueError(f"state.n_obstacles: must be >= 1, got {n_obstacles}")
+        if not sensing_range > 0:
+            raise ValueError(f"state.sensing_range: must be > 0, got {sensing_range}")
+        self.n_obstacles, self.sensing_range = int(n_obstacles), float(sensing_range)
+        self.names = GoalRelativeState.names + tuple(
+            f"obstacle{i}_{k}" for i in range(self.n_obstacles) for k in ("dx", "dy", "near")
+        )
+        self._obstacles: list[tuple[float, float, float]] = []
+        self._robot_radius = 0.0
+        super().__init__(normalize)
+
+    def bind(self, world: World) -> spaces.Box:
+        self._obstacles = [tuple(o) for o in world.obstacles.tolist()]  # type: ignore[misc]
+        self._robot_radius = float(world.robot_radius)
+        return super().bind(world)
+
+    def _raw(
+        self, x: float, y: float, theta: float, target: tuple[float, float, float]
+    ) -> list[float]:
+        out = super()._raw(x, y, theta, target)
+        c, s = math.cos(theta), math.sin(theta)
+        sensed = []
+        for ox, oy, radius in self._obstacles:
+            dx, dy = ox - x, oy - y
+            dist = math.hypot(dx, dy)
+            gap = dist - radius - self._robot_radius
+            sensed.append((gap, dx / max(dist, 1e-9), dy / max(dist, 1e-9)))
+        sensed.sort()
+        rng = self.sensing_range
+        for i in range(self.n_obstacles):
+            if i >= len(sensed) or sensed[i][0] > rng:
+                out += [0.0, 0.0, 0.0]
+                continue
+            gap, ux, uy = sensed[i]
+            length = max(gap, 0.0)
+            out += [
+                length * (c * ux + s * uy),
+                length * (-s * ux + c * uy),
+                1.0 - max(gap, 0.0) / rng,
+            ]
+        return out
+
+    def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
+        low, high = super()._bounds(world)
+        rng = self.sensing_range
+        per_low, per_high = [-rng, -rng, 0.0], [rng, rng, 1.0]
+        return (
+            np.concatenate([low, per_low * self.n_obstacles]),
+            np.concatenate([high, per_high * self.n_obstacles]),
+        )

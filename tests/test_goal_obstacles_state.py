@@ -1,0 +1,63 @@
+"""The obstacle-sensing state: geometry of the sensed vectors and the env checker."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import omniexp  # noqa: F401  (registers the env id)
+from omniexp.env import OmniPoseEnv
+from omniexp.env.states import GoalObstaclesState
+
+OBSTACLES = [[5.0, 2.0, 0.5], [2.0, 8.0, 1.0]]
+
+
+def _env(**state_kwargs: float) -> OmniPoseEnv:
+    return OmniPoseEnv(state=GoalObstaclesState(**state_kwargs), obstacles=OBSTACLES)
+
+
+def test_nearest_obstacle_is_sensed_in_the_robot_frame() -> None:
+    env = _env(sensing_range=3.0)
+    obs, _ = env.reset(options={"start": (3.0, 2.0, 90.0)})
+    # obstacle 0 centre 2 m along world +x = robot -y (theta = 90 deg); gap = 2 - 0.5 - 0.125
+    gap = 2.0 - 0.5 - env.world.robot_radius
+    dx, dy, near = obs[5:8]
+    assert dx == pytest.approx(0.0, abs=1e-6)
+    assert dy == pytest.approx(-gap, abs=1e-6)
+    assert near == pytest.approx(1.0 - gap / 3.0, abs=1e-6)
+    # the second obstacle is 4.9 m away: beyond range, it reads zeros
+    np.testing.assert_allclose(obs[8:11], 0.0)
+
+
+def test_obstacles_are_sorted_nearest_first() -> None:
+    env = _env(sensing_range=10.0)
+    obs, _ = env.reset(options={"start": (2.0, 6.0, 0.0)})
+    first_gap = 2.0 - 1.0 - env.world.robot_radius
+    assert math.hypot(*obs[5:7]) == pytest.approx(first_gap, abs=1e-5)
+    assert obs[7] > obs[10]
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_env_checker_passes_without_warnings(normalize: bool) -> None:
+    env = gym.make(
+        "omniexp/OmniPose-v0",
+        state=GoalObstaclesState(normalize=normalize),
+        render_mode="rgb_array",
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    assert [str(w.message) for w in caught] == []
+
+
+@pytest.mark.parametrize(
+    "kwargs,key", [({"n_obstacles": 0}, "n_obstacles"), ({"sensing_range": 0.0}, "sensing_range")]
+)
+def test_bad_options_are_rejected(kwargs: dict, key: str) -> None:
+    with pytest.raises(ValueError, match=f"state.{key}"):
+        GoalObstaclesState(**kwargs)

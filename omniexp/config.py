@@ -82,6 +82,7 @@ def _one_of(*choices: str) -> tuple[Callable[[Any], bool], str]:
 _VARIANT = _one_of(*get_args(Variant))
 _ACTIVATION = _one_of(*ACTIVATIONS)
 _NOISE_KIND = _one_of("gaussian", "ou")
+_BACKEND = _one_of("manual", "autograd")
 _DECAY_UNIT = _one_of("episode", "step")
 _OBJECTIVE = _one_of(*OBJECTIVES)
 
@@ -115,6 +116,7 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("agent.gamma", _unit, "in (0, 1]"),
     ("agent.tau", _unit, "in (0, 1]"),
     ("agent.target_update_interval", _int_ge(1), "an integer >= 1"),
+    ("agent.backend", *_BACKEND),
     ("agent.grad_clip", lambda v: v is None or (_is_num(v) and v > 0), "null or > 0"),
     ("agent.batch_size", _int_ge(1), "an integer >= 1"),
     ("agent.buffer_size", _int_ge(1), "an integer >= 1"),

@@ -138,6 +138,7 @@ class AgentConfig:
     tau: float = MISSING
     target_update_interval: int = MISSING
     grad_clip: float | None = None
+    backend: str = "manual"  # manual (hand-written backward, fast) | autograd; same numbers
     batch_size: int = MISSING
     buffer_size: int = MISSING
     learning_starts: int = MISSING

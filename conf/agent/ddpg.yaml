@@ -9,6 +9,7 @@ gamma: 0.9
 tau: 0.001
 target_update_interval: 1      # C
 grad_clip: null
+backend: manual                # manual: hand-written backward (fast) | autograd: plain torch; same numbers
 batch_size: 64                 # M
 buffer_size: 10000             # |D|
 learning_starts: 500           # P, random-action steps before learning

@@ -32,7 +32,7 @@ from omniexp.build import (
     make_settings,
 )
 from omniexp.config import error_line, validate
-from omniexp.run import USER_ERRORS, seed_everything, write_json
+from omniexp.run import USER_ERRORS, layout_record, seed_everything, write_json
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer
 
@@ -161,14 +161,7 @@ def build_member(cfg: DictConfig, run_dir: Path) -> Member:
         seed=seed,
     )
     container = cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True))
-    layout = {
-        **env.world.to_dict(),
-        "start": list(cfg.env.start),
-        "target": list(cfg.env.target),
-        "d0": float(cfg.env.d0),
-        "layout_seed": int(cfg.env.obstacles.layout_seed),
-    }
-    write_json(run_dir / "layout.json", layout)
+    write_json(run_dir / "layout.json", layout_record(cfg, env))
     logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)
     return Member(
         cfg=cfg,

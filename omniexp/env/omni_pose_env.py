@@ -396,7 +396,9 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # -- checkpointing -----------------------------------------------------------------
 
-    def _random_pose(self, margin: float = 0.2, max_tries: int = 1000) -> tuple[float, float, float]:
+    def _random_pose(
+        self, margin: float = 0.2, max_tries: int = 1000
+    ) -> tuple[float, float, float]:
         """A uniform pose whose disc keeps ``margin`` [m] from walls and obstacles."""
         r = self.world.robot_radius + margin
         w, h = self.world.width, self.world.height

@@ -13,22 +13,42 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from omniexp.agents.ddpg import DDPG
 from omniexp.build import ConfigError, make_agent, make_env
 from omniexp.config import register_resolvers
 from omniexp.train.checkpoint import CheckpointError, load_checkpoint
 
 
+def q_action_spread(agent: DDPG, obs: np.ndarray, act_dim: int, n: int = 256) -> float:
+    """max - min of Q(obs, a) over ``n`` uniform actions: 0 means the critic ignores the action
+    (and the actor gets no gradient)."""
+    actions = torch.as_tensor(
+        np.random.default_rng(0).uniform(-1, 1, (n, act_dim)), dtype=torch.float32
+    )
+    with torch.no_grad():
+        q = agent.critic(torch.as_tensor(obs)[None].repeat(n, 1), actions)[:, 0]
+    return float(q.max() - q.min())
+
+
 def inspect_run(run_dir: Path, steps: int, every: int) -> list[dict[str, object]]:
-    """Rows (step, obs, action, q, reward, terms) of the greedy episode, every ``every`` steps."""
+    """Rows (step, obs, action, q, reward, terms) of the greedy episode, every ``every`` steps;
+    the first row also holds ``q_action_spread`` at the start state."""
     cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
     env = make_env(cfg, evaluation=True)  # type: ignore[arg-type]
     agent = make_agent(cfg, env.observation_space.shape[0], env.action_space.shape[0])  # type: ignore[arg-type]
     agent.load_state_dict(load_checkpoint(run_dir / "checkpoints" / "last.pt")["agent"])
     obs, _ = env.reset()
-    rows: list[dict[str, object]] = []
+    rows: list[dict[str, object]] = [
+        {
+            "q_action_spread_at_start": round(
+                q_action_spread(agent, obs, env.action_space.shape[0]), 4
+            )
+        }
+    ]
     for step in range(steps):
         action = agent.act(obs)
         with torch.no_grad():

@@ -87,7 +87,7 @@ REPRODUCE = [
         "omniexp.run",
         ["experiment=table5", "state.normalize=true", "reward.scale=0.01"],
     ),
-    ("table6", "omniexp.run", ["experiment=table6", "seed=range(0,2)"]),
+    ("table6", "omniexp.run", ["experiment=table6", "seed=0"]),
     ("best", "omniexp.run", ["experiment=best", "seed=range(0,10)"]),
     (
         "best_layouts",

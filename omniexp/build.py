@@ -23,7 +23,7 @@ from omniexp.env.rewards import RewardTerm
 from omniexp.env.states import StateDefinition
 from omniexp.env.terminations import TerminationRule
 from omniexp.sim.kinematics import Kinematics
-from omniexp.train.trainer import TrainerSettings
+from omniexp.train.trainer import Trainer, TrainerSettings
 
 
 class ConfigError(ValueError):
@@ -183,3 +183,22 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
             f"agent.batch_size: {settings.batch_size} exceeds agent.buffer_size={a.buffer_size}"
         )
     return settings
+
+
+def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
+    """A trainer with everything the config describes: a training env, an evaluation env
+    (always from ``env.start``), the agent, its replay buffer, noise and loop settings."""
+    env = make_env(cfg)
+    eval_env = make_env(cfg, evaluation=True)
+    obs_dim = int(env.observation_space.shape[0])  # type: ignore[index]
+    act_dim = int(env.action_space.shape[0])  # type: ignore[index]
+    return Trainer(
+        env=env,
+        eval_env=eval_env,
+        agent=make_agent(cfg, obs_dim, act_dim),
+        buffer=make_buffer(cfg, obs_dim, act_dim),
+        noise=make_noise_from_cfg(cfg, act_dim),
+        settings=make_settings(cfg),
+        run_dir=run_dir,
+        seed=int(cfg.seed),
+    )

@@ -29,19 +29,11 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from omniexp.build import (
-    ConfigError,
-    make_agent,
-    make_buffer,
-    make_env,
-    make_noise_from_cfg,
-    make_settings,
-)
+from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.train.checkpoint import CheckpointError
 from omniexp.train.tblog import RunLogger
-from omniexp.train.trainer import Trainer
 
 CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 #: Errors in what the user asked for, as opposed to bugs.
@@ -106,21 +98,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     torch.set_num_threads(int(cfg.trainer.torch_threads))
     seed = int(cfg.seed)
     seed_everything(seed)
-    env = make_env(cfg)
-    eval_env = make_env(cfg, evaluation=True)
-    obs_dim = env.observation_space.shape[0]
-    act_dim = env.action_space.shape[0]
-    agent = make_agent(cfg, obs_dim, act_dim)
-    trainer = Trainer(
-        env=env,
-        eval_env=eval_env,
-        agent=agent,
-        buffer=make_buffer(cfg, obs_dim, act_dim),
-        noise=make_noise_from_cfg(cfg, act_dim),
-        settings=make_settings(cfg),
-        run_dir=run_dir,
-        seed=seed,
-    )
+    trainer = make_trainer(cfg, run_dir)
+    env = trainer.env
     # Everything is built and checked: only now touch the run directory.
     write_json(run_dir / "layout.json", layout_record(cfg, env))
     resumed = bool(cfg.trainer.resume) and trainer.try_resume()

@@ -23,14 +23,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from omniexp.agents.ddpg import DDPG
-from omniexp.build import (
-    ConfigError,
-    make_agent,
-    make_buffer,
-    make_env,
-    make_noise_from_cfg,
-    make_settings,
-)
+from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, validate
 from omniexp.run import USER_ERRORS, layout_record, seed_everything, write_json
 from omniexp.train.tblog import RunLogger
@@ -142,24 +135,10 @@ def build_member(cfg: DictConfig, run_dir: Path) -> Member:
     torch.set_num_threads(int(cfg.trainer.torch_threads))
     seed = int(cfg.seed)
     seed_everything(seed)
-    env = make_env(cfg)
-    eval_env = make_env(cfg)
-    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
-    assert obs_shape is not None and act_shape is not None
-    obs_dim, act_dim = obs_shape[0], act_shape[0]
-    agent = make_agent(cfg, obs_dim, act_dim)
+    trainer = make_trainer(cfg, run_dir)
+    env, agent = trainer.env, trainer.agent
     if type(agent) is not DDPG or agent.backend != "manual":
         raise ConfigError("agent: a population trains DDPG with backend manual only")
-    trainer = Trainer(
-        env=env,
-        eval_env=eval_env,
-        agent=agent,
-        buffer=make_buffer(cfg, obs_dim, act_dim),
-        noise=make_noise_from_cfg(cfg, act_dim),
-        settings=make_settings(cfg),
-        run_dir=run_dir,
-        seed=seed,
-    )
     container = cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True))
     write_json(run_dir / "layout.json", layout_record(cfg, env))
     logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)

@@ -17,12 +17,11 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from tensorboard.plugins.hparams import metadata as hp_metadata
 
 from omniexp.agents.ddpg import NonFiniteError
-from omniexp.build import make_agent, make_buffer, make_env, make_noise_from_cfg, make_settings
+from omniexp.build import make_env, make_trainer
 from omniexp.config import register_resolvers
 from omniexp.run import train
 from omniexp.train.evaluate import run_episode
 from omniexp.train.tblog import RunLogger
-from omniexp.train.trainer import Trainer
 
 #: metrics.json keys that measure the machine, not the run.
 UNSTABLE = {"wall_time_s", "steps_per_second", "code_version"}
@@ -38,22 +37,6 @@ def run_tiny(run_dir: Path, *overrides: str) -> dict[str, Any]:
     """``omniexp.run.train`` in this process, into ``run_dir`` (Hydra would create it)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     return train(compose_tiny(*overrides), run_dir)
-
-
-def make_trainer(cfg: DictConfig, run_dir: Path) -> Trainer:
-    """The trainer ``omniexp.run.train`` builds, without touching the run directory."""
-    env, eval_env = make_env(cfg), make_env(cfg)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    return Trainer(
-        env=env,
-        eval_env=eval_env,
-        agent=make_agent(cfg, obs_dim, act_dim),
-        buffer=make_buffer(cfg, obs_dim, act_dim),
-        noise=make_noise_from_cfg(cfg, act_dim),
-        settings=make_settings(cfg),
-        run_dir=run_dir,
-        seed=int(cfg.seed),
-    )
 
 
 def events(run_dir: Path) -> EventAccumulator:

@@ -100,6 +100,8 @@ REPRODUCE = [
         ["env.obstacles.layout_seed=0,100,101,102,103,104,105,106,107,108,109"],
     ),
     ("floor_table6", "omniexp.floor", ["env.target.2=range(30,301,30)"]),
+    # the ablation table: conf/ablation/ a0_paper ... a9_best, reported with --format ablation
+    ("ablation", "omniexp.run", ["ablation=glob(a*)", "seed=range(0,10)"]),
 ]
 
 
@@ -132,4 +134,5 @@ def reproduce(session: nox.Session) -> None:
             "python", "-m", module, "-m", *overrides, *launcher, f"hydra.sweep.dir={sweep_dir}"
         )
         fmt = ["--format", "paper"] if name.startswith("table") else []
+        fmt = ["--format", "ablation"] if name == "ablation" else fmt
         session.run("python", "-m", "omniexp.report", str(sweep_dir), *fmt)

@@ -172,6 +172,16 @@ class TrainerConfig:
 
 
 @dataclass
+class AblationConfig:
+    """Which row of the ablation table a run is (``conf/ablation/``): the step number, the
+    step's option name and the one change it adds to the previous step."""
+
+    step: int = MISSING
+    name: str = MISSING
+    change: str = MISSING
+
+
+@dataclass
 class RunConfig:
     """The primary config: the seed; each group is typed by its own schema."""
 
@@ -184,6 +194,7 @@ class RunConfig:
     network: Any = MISSING
     agent: Any = MISSING
     trainer: Any = MISSING
+    ablation: AblationConfig | None = None  # set by an ablation=<step> option only
 
 
 #: (group, name, schema) as stored in the ConfigStore.

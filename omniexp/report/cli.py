@@ -1,9 +1,10 @@
-"""``python -m omniexp.report SWEEP_DIR... [--out DIR] [--format markdown|paper] [--metrics ...]``.
+"""``python -m omniexp.report SWEEP_DIR... [--out DIR] [--format markdown|paper|ablation] ...``.
 
 Writes into ``--out`` (default ``<first sweep dir>/report/``): ``runs.csv`` (one row per run),
 ``summary.csv`` / ``summary.md`` (per configuration and metric: n, mean, std, IQM, 95% CIs),
 ``learning_curves.png``, ``bars_<metric>.png``, ``trajectories_<nn>_<group>.png`` and, with
-``--format paper``, ``paper.md`` plus ``table5.csv`` / ``table6*.csv``.
+``--format paper``, ``paper.md`` plus ``table5.csv`` / ``table6*.csv``; with ``--format ablation``,
+``ablation.md`` / ``ablation.csv`` (one row per step of ``conf/ablation/``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from omniexp.report import plots
+from omniexp.report.ablation import ablation_markdown, ablation_table
 from omniexp.report.load import OBJECT_COLUMNS, ReportError, expand_paths, load_runs, slug
 from omniexp.report.stats import summarize
 from omniexp.report.tables import paper_markdown, problems_markdown, summary_markdown
@@ -39,7 +41,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("paths", nargs="+", help="sweep dirs, run dirs or glob patterns")
     parser.add_argument("--out", type=Path, help="output dir (default: <first path>/report)")
-    parser.add_argument("--format", choices=["markdown", "paper"], default="markdown")
+    parser.add_argument("--format", choices=["markdown", "paper", "ablation"], default="markdown")
     parser.add_argument(
         "--metrics", nargs="+", help=f"metrics.json keys (default: {' '.join(DEFAULT_METRICS)})"
     )
@@ -114,6 +116,7 @@ def report(args: argparse.Namespace) -> str:
     """Load, aggregate, write the files; returns the text to print."""
     runs = load_runs(args.paths, args.ignore)
     metrics = choose_metrics(runs, args.metrics)
+    ablation = ablation_table(runs, args.resamples) if args.format == "ablation" else None
     summary = summarize(runs, metrics, n_resamples=args.resamples)
     out = args.out or expand_paths(args.paths)[0] / "report"
     out.mkdir(parents=True, exist_ok=True)
@@ -132,6 +135,12 @@ def report(args: argparse.Namespace) -> str:
         for stem, frame in frames.items():
             frame.to_csv(out / f"{stem}.csv", index=False)
             written.append(out / f"{stem}.csv")
+    if ablation is not None:
+        text = f"{header(runs, args.paths, args.resamples)}\n\n{ablation_markdown(ablation)}\n\n"
+        text += f"{problems}\n"
+        (out / "ablation.md").write_text(text)
+        ablation.to_csv(out / "ablation.csv", index=False)
+        written += [out / "ablation.md", out / "ablation.csv"]
     if not args.no_plots and len(summary):
         written += write_plots(runs, summary, out, metrics)
     return text + f"\nwrote {len(written)} files to {out}: {', '.join(p.name for p in written)}"

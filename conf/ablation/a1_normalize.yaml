@@ -1,0 +1,11 @@
+# @package _global_
+# Ablation step 1 = step 0 + observations scaled to [-1, 1].
+defaults:
+  - a0_paper
+  - _self_
+ablation:
+  step: 1
+  name: a1_normalize
+  change: state.normalize=true
+state:
+  normalize: true

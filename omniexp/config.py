@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 from collections.abc import Callable
 from typing import Any, get_args
@@ -35,9 +36,22 @@ OBJECTIVES = (
 )
 
 
+#: Longest job folder name kept verbatim [bytes]; file systems refuse components > 255.
+MAX_JOB_DIR_NAME = 200
+
+
 def job_dir(override_dirname: str, seed: object) -> str:
-    """Sweep job folder: ``<overrides except seed>/seed=<seed>`` (``base/seed=..`` if none)."""
+    """Sweep job folder: ``<overrides except seed>/seed=<seed>`` (``base/seed=..`` if none).
+
+    A name longer than :data:`MAX_JOB_DIR_NAME` bytes is cut and ends in a hash of the whole
+    name, so that distinct configurations keep distinct folders; the full overrides are in
+    each run's ``.hydra/overrides.yaml``, which is what the report reads.
+    """
     name = override_dirname.replace("/", "_") or "base"
+    if len(name.encode()) > MAX_JOB_DIR_NAME:
+        digest = hashlib.sha1(name.encode()).hexdigest()[:12]
+        head = name.encode()[: MAX_JOB_DIR_NAME - 13].decode(errors="ignore")
+        name = f"{head}~{digest}"
     return f"{name}/seed={seed}"
 
 

@@ -63,7 +63,15 @@ class StateConfig:
 
 
 @dataclass
-class ObstacleStateConfig(StateConfig):
+class GoalStateConfig(StateConfig):
+    """A target-relative state; optional fine features tanh(offset / scale) (0 = off)."""
+
+    fine_position_scale: float = 0.0
+    fine_orientation_scale_deg: float = 0.0
+
+
+@dataclass
+class ObstacleStateConfig(GoalStateConfig):
     """A state that senses the nearest obstacles: how many, and the range [m]."""
 
     n_obstacles: int = 2
@@ -202,6 +210,7 @@ SCHEMAS: tuple[tuple[str | None, str, type], ...] = (
     (None, "base_config", RunConfig),
     ("env", "base_env", EnvConfig),
     ("state", "base_state", StateConfig),
+    ("state", "base_goal_state", GoalStateConfig),
     ("state", "base_obstacle_state", ObstacleStateConfig),
     ("action", "base_action", ActionConfig),
     ("action", "base_heading", HeadingActionConfig),

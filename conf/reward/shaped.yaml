@@ -9,6 +9,8 @@ k_theta: 2.0        # per radian of orientation progress
 k4: 0.05            # orientation error [rad]
 k5: 0.0             # orientation change per step [rad]
 k6: 0.05            # distance [m]
+k_logd: 0.0         # per e-fold of distance progress (log shaping, 0 = off)
+k_logtheta: 0.0     # per e-fold of orientation-error progress
 bonus: 100.0
 position_tol: 0.01  # m
 orientation_tol_deg: 0.5
@@ -23,6 +25,10 @@ terms:
     _target_: omniexp.env.shaping.PoseProgress
     k_d: ${reward.k_d}
     k_theta: ${reward.k_theta}
+  log_progress:
+    _target_: omniexp.env.shaping.LogPoseProgress
+    k_logd: ${reward.k_logd}
+    k_logtheta: ${reward.k_logtheta}
   orientation:
     _target_: omniexp.env.rewards.OrientationPenalty
     k4: ${reward.k4}

@@ -6,5 +6,7 @@ defaults:
   - _self_
 _target_: omniexp.env.states.GoalObstaclesState
 normalize: false
+fine_position_scale: 0.0         # m; > 0 adds tanh(offset / scale) features (0: off)
+fine_orientation_scale_deg: 0.0  # deg; > 0 adds tanh(dtheta / scale)
 n_obstacles: 2
 sensing_range: 2.0

@@ -12,19 +12,44 @@ parameter vectors, bit-for-bit the same numbers, about 3x faster on the paper's 
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
 import torch
 from torch import nn
 
-from omniexp.agents.manual import FlatAdam, FlatParams, ManualStorage, MLPKernel
+from omniexp.agents.manual import FlatAdam, FlatParams, ManualStorage, MLPKernel, scalar
 from omniexp.agents.networks import Actor, Critic
 from omniexp.agents.replay import Batch
 
 BACKENDS = ("manual", "autograd")
 NETWORKS = ("actor", "actor_target", "critic", "critic_target")
+
+
+@dataclass
+class _Buffers:
+    """The manual learner's preallocated inputs at one batch size: the critic's input
+    (obs, action) for the critic loss ``x``, for the actor loss ``xa`` and for the target
+    ``xt``; per critic the TD error ``diff``; the constant dL/dQ of the actor loss
+    ``neg_inv_b`` (-1/B); ``grad_action``, the view of the critic's input gradient that is
+    dL/d(action); the scale of dL/dQ of the critic loss ``two_over_b`` (2/B, 0-dim)."""
+
+    x: torch.Tensor
+    xa: torch.Tensor
+    xt: torch.Tensor
+    diff: list[torch.Tensor]
+    neg_inv_b: torch.Tensor
+    grad_action: torch.Tensor
+    two_over_b: torch.Tensor
+
+
+def _mean(x: torch.Tensor) -> float:
+    """``x.mean().item()`` with one aten call fewer: torch's mean is the sum divided by the
+    count in float32, and so is this (the same sum kernel, the same IEEE division)."""
+    return float(np.float32(x.sum().item()) / np.float32(x.numel()))
 
 
 class NonFiniteError(RuntimeError):
@@ -117,6 +142,25 @@ class DDPG:
         self._k_actor_target = MLPKernel(self.actor_target.net)
         self._k_critics = [MLPKernel(c.net) for c in self._critic_nets(self.critic)]
         self._k_critic_targets = [MLPKernel(c.net) for c in self._critic_nets(self.critic_target)]
+        self._bufs: dict[int, _Buffers] = {}
+
+    def _buffers(self, batch: int) -> _Buffers:
+        """The preallocated inputs for batch size ``batch`` (made at first use)."""
+        buf = self._bufs.get(batch)
+        if buf is None:
+            critic = self._k_critics[0]
+            width = critic.layers[0].weight.shape[1]
+            act_dim = self._k_actor.layers[-1].weight.shape[0]
+            buf = self._bufs[batch] = _Buffers(
+                x=torch.empty(batch, width),
+                xa=torch.empty(batch, width),
+                xt=torch.empty(batch, width),
+                diff=[torch.empty(batch, 1) for _ in self._k_critics],
+                neg_inv_b=torch.full((batch, 1), -1.0 / batch),
+                grad_action=critic.workspace(batch).gin[0][:, width - act_dim :],
+                two_over_b=scalar(2.0 / batch),
+            )
+        return buf
 
     def use_storage(self, storage: ManualStorage) -> None:
         """Move the weights and Adam state into ``storage`` (views, e.g. rows of a
@@ -141,7 +185,10 @@ class DDPG:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Greedy action mu(s), shape (act_dim,), in [-1, 1]; no noise."""
-        x = torch.as_tensor(obs, dtype=torch.float32)[None]
+        if isinstance(obs, np.ndarray) and obs.dtype == np.float32:
+            x = torch.from_numpy(obs[None])
+        else:
+            x = torch.as_tensor(obs, dtype=torch.float32)[None]
         if self.backend == "manual":  # the kernels read detached weights: no graph is built
             return self._k_actor.predict(x)[0].numpy()
         with torch.no_grad():
@@ -151,14 +198,16 @@ class DDPG:
         next_q = self.critic_target(batch["next_obs"], self.actor_target(batch["next_obs"]))
         return batch["rewards"] + self.gamma * (1.0 - batch["terminated"]) * next_q
 
-    @staticmethod
-    def _tensors(batch: Batch) -> dict[str, torch.Tensor]:
+    def _tensors(self, batch: Batch) -> dict[str, torch.Tensor]:
+        terminated = batch.terminated[:, None]
         return {
             "obs": torch.from_numpy(batch.obs),
             "actions": torch.from_numpy(batch.actions),
-            "rewards": torch.from_numpy(batch.rewards)[:, None],
+            "rewards": torch.from_numpy(batch.rewards[:, None]),
             "next_obs": torch.from_numpy(batch.next_obs),
-            "terminated": torch.from_numpy(batch.terminated)[:, None],
+            "terminated": torch.from_numpy(terminated),
+            # gamma (1 - terminated) as torch computes it in float32 (manual backend)
+            "discount": torch.from_numpy((np.float32(1.0) - terminated) * np.float32(self.gamma)),
         }
 
     def target(self, batch: Batch) -> torch.Tensor:
@@ -170,9 +219,15 @@ class DDPG:
 
     def _q_target_manual(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         next_obs = batch["next_obs"]
-        mu = self._k_actor_target.predict(next_obs)
-        next_q = self._k_critic_targets[0].predict(torch.cat([next_obs, mu], dim=-1))
-        return batch["rewards"] + self.gamma * (1.0 - batch["terminated"]) * next_q
+        x = self._buffers(next_obs.shape[0]).xt
+        torch.cat((next_obs, self._k_actor_target.forward(next_obs)), 1, out=x)
+        return self._bootstrap(batch, self._k_critic_targets[0].forward(x))
+
+    @staticmethod
+    def _bootstrap(batch: dict[str, torch.Tensor], next_q: torch.Tensor) -> torch.Tensor:
+        """``rewards + gamma (1 - terminated) next_q``, the same float32 operations in the same
+        order (``discount`` = gamma (1 - terminated)), as a new tensor."""
+        return torch.mul(batch["discount"], next_q).add_(batch["rewards"])
 
     def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor, params: Any) -> None:
         opt.zero_grad(set_to_none=True)
@@ -187,7 +242,7 @@ class DDPG:
             stats = self._update_manual(self._tensors(batch))
         else:
             stats = self._update_autograd(self._tensors(batch))
-        if not all(np.isfinite(v) for v in stats.values()):
+        if not all(math.isfinite(v) for v in stats.values()):
             raise NonFiniteError(f"non-finite learner statistics at update {self.updates}: {stats}")
         return stats
 
@@ -197,37 +252,37 @@ class DDPG:
 
     def _update_manual(self, t: dict[str, torch.Tensor]) -> dict[str, float]:
         """:meth:`_update_autograd`'s computation with the hand-written backward."""
+        obs = t["obs"]
+        b = obs.shape[0]
+        buf = self._buffers(b)
         y = self._q_target_manual(t)
-        x = torch.cat([t["obs"], t["actions"]], dim=-1)
-        loss: torch.Tensor | None = None
-        q_first = y
+        x = torch.cat((obs, t["actions"]), 1, out=buf.x)
+        loss: np.float32 | None = None  # the float32 sum of the critics' mean squared errors
+        q_mean = 0.0
         for i, kernel in enumerate(self._k_critics):
-            q, cache = kernel.forward(x)
-            diff = q - y
-            term = (diff**2).mean()
-            loss = term if loss is None else loss + term
+            q = kernel.forward(x)
+            diff = torch.sub(q, y, out=buf.diff[i])
+            term = np.float32(_mean(diff**2))
+            loss = term if loss is None else np.float32(loss + term)
             # d mean((q - y)^2) / dq = 2 (q - y) / B, exactly as autograd's pow/mean backward.
-            kernel.backward(cache, diff * (2.0 / q.shape[0]))
+            kernel.backward(torch.mul(diff, buf.two_over_b, out=kernel.workspace(b).g[-1]))
             if i == 0:
-                q_first = q
+                q_mean = _mean(q)
         assert loss is not None
         self._clip(self.critic.parameters())
         self._adam["critic"].step()
-        stats = {"critic_loss": loss.item(), "q_mean": q_first.mean().item()}
+        stats = {"critic_loss": float(loss), "q_mean": q_mean}
         self.updates += 1
         if self._actor_due():
-            obs = t["obs"]
-            action, actor_cache = self._k_actor.forward(obs)
-            q, critic_cache = self._k_critics[0].forward(torch.cat([obs, action], dim=-1))
-            actor_loss = -q.mean()
-            grad_x = self._k_critics[0].backward(
-                critic_cache, torch.full_like(q, -1.0 / q.shape[0]), params=False, inputs=True
-            )
-            assert grad_x is not None
-            self._k_actor.backward(actor_cache, grad_x[:, obs.shape[1] :])
+            critic = self._k_critics[0]
+            action = self._k_actor.forward(obs)
+            q = critic.forward(torch.cat((obs, action), 1, out=buf.xa))
+            actor_loss = -_mean(q)  # = (-q.mean()).item(): negation is exact
+            critic.backward(buf.neg_inv_b, params=False, inputs=True)
+            self._k_actor.backward(buf.grad_action)
             self._clip(self.actor.parameters())
             self._adam["actor"].step()
-            stats["actor_loss"] = actor_loss.item()
+            stats["actor_loss"] = actor_loss
         if self.updates % self.target_update_interval == 0:
             self._flat["critic_target"].data.lerp_(self._flat["critic"].data, self.tau)
             self._flat["actor_target"].data.lerp_(self._flat["actor"].data, self.tau)
@@ -341,11 +396,11 @@ class TD3(DDPG):
 
     def _q_target_manual(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         next_obs = batch["next_obs"]
-        x = torch.cat(
-            [next_obs, self._smoothed_next_action(self._k_actor_target.predict(next_obs))], dim=-1
-        )
-        q1, q2 = (k.predict(x) for k in self._k_critic_targets)
-        return batch["rewards"] + self.gamma * (1.0 - batch["terminated"]) * torch.min(q1, q2)
+        x = self._buffers(next_obs.shape[0]).xt
+        mu = self._smoothed_next_action(self._k_actor_target.forward(next_obs))
+        torch.cat((next_obs, mu), 1, out=x)
+        q1, q2 = (k.forward(x) for k in self._k_critic_targets)
+        return self._bootstrap(batch, torch.min(q1, q2))
 
     def _q_target(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         next_obs = batch["next_obs"]

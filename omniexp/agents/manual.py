@@ -80,6 +80,21 @@ IN_PLACE: dict[Callable[[Tensor], Tensor], Callable[[Tensor], Tensor]] = {
     torch.relu: torch.relu_,
 }
 
+# The same backward kernels, writing into a preallocated ``out`` (their ``grad_input``
+# overloads; the raw C++ ops, without the Python dispatch wrapper).
+_tanh_bw = aten.tanh_backward.grad_input._op
+_threshold_bw = aten.threshold_backward.grad_input._op
+_elu_bw = aten.elu_backward.grad_input._op
+_silu_bw = aten.silu_backward.grad_input._op
+
+#: backward into ``out``: (grad_h, z, h, out) -> out, per activation (not Identity).
+BACKWARD_INTO: dict[type[nn.Module], Callable[[Tensor, Tensor, Tensor, Tensor], Tensor]] = {
+    nn.Tanh: lambda g, z, h, out: _tanh_bw(g, h, grad_input=out),
+    nn.ReLU: lambda g, z, h, out: _threshold_bw(g, h, 0, grad_input=out),
+    nn.ELU: lambda g, z, h, out: _elu_bw(g, 1.0, 1, 1, False, z, grad_input=out),
+    nn.SiLU: lambda g, z, h, out: _silu_bw(g, z, grad_input=out),
+}
+
 
 def activate(act: Activation, z: Tensor) -> tuple[Tensor | None, Tensor]:
     """(z or None if no longer needed, h = f(z)); ``z`` may be overwritten."""
@@ -89,6 +104,10 @@ def activate(act: Activation, z: Tensor) -> tuple[Tensor | None, Tensor]:
     return z, act[0](z)
 
 
+# How a layer's activation runs in the kernel's fast path.
+_IDENTITY, _IN_PLACE, _TANH, _OTHER = range(4)
+
+
 @dataclass
 class _Layer:
     weight: Tensor  # (out, in), a view into FlatParams.data
@@ -96,9 +115,39 @@ class _Layer:
     grad_weight: Tensor
     grad_bias: Tensor
     act: Activation
+    kind: int = _OTHER
+    forward_in_place: Callable[[Tensor], Tensor] | None = None
+    backward_into: Callable[[Tensor, Tensor, Tensor, Tensor], Tensor] | None = None
 
     def __post_init__(self) -> None:
         self.weight_t = self.weight.t()  # (in, out), the same storage
+
+
+class Workspace:
+    """Preallocated buffers of one :class:`MLPKernel` at one batch size B: per layer the
+    pre-activation ``z`` (B, out) (also the output where the activation runs in place),
+    the output ``h``, the input ``x`` (set by :meth:`MLPKernel.forward`), the activation's
+    gradient ``g`` (B, out) with its transpose ``gt``, and the input gradient ``gin`` (B, in).
+
+    A forward pass overwrites the buffers of the previous one: what it returns is valid until
+    the kernel's next pass at the same batch size.
+    """
+
+    def __init__(self, layers: list[_Layer], batch: int) -> None:
+        self.x: list[Tensor] = []
+        self.z: list[Tensor] = []
+        self.h: list[Tensor] = []
+        self.g: list[Tensor] = []
+        self.gin: list[Tensor] = []
+        for layer in layers:
+            out, inp = layer.weight.shape
+            z = torch.empty(batch, out)
+            self.x.append(z)  # placeholder until the first forward
+            self.z.append(z)
+            self.h.append(z)
+            self.g.append(torch.empty(batch, out))
+            self.gin.append(torch.empty(batch, inp))
+        self.gt = [g.t() for g in self.g]
 
 
 class MLPKernel:
@@ -106,6 +155,9 @@ class MLPKernel:
 
     The kernel reads the layers' current weights (views, no copies) and writes weight
     gradients into the layers' ``.grad`` views. Shapes: input (B, in), output (B, out).
+    Intermediate results live in a :class:`Workspace` per batch size (no allocation per
+    pass): the tensors :meth:`forward` and :meth:`backward` return are overwritten by the
+    kernel's next pass at the same batch size; :meth:`predict` returns a new tensor.
     """
 
     def __init__(self, net: nn.Sequential) -> None:
@@ -114,56 +166,101 @@ class MLPKernel:
             raise ValueError("manual backend: expected Linear, activation pairs")
         self.layers: list[_Layer] = []
         for lin, act in zip(mods[::2], mods[1::2], strict=True):
-            if type(act) not in ACTIVATIONS:
-                raise ValueError(f"manual backend: unsupported activation {type(act).__name__}")
+            kind = type(act)
+            if kind not in ACTIVATIONS:
+                raise ValueError(f"manual backend: unsupported activation {kind.__name__}")
             assert isinstance(lin, nn.Linear) and lin.bias is not None
             assert lin.weight.grad is not None and lin.bias.grad is not None
+            fn = ACTIVATIONS[kind]
+            in_place = IN_PLACE.get(fn[0])
+            if kind is nn.Identity:
+                code = _IDENTITY
+            elif kind is nn.Tanh:
+                code = _TANH
+            else:
+                code = _IN_PLACE if in_place is not None else _OTHER
             self.layers.append(
                 _Layer(
                     lin.weight.detach(),
                     lin.bias.detach(),
                     lin.weight.grad,
                     lin.bias.grad,
-                    ACTIVATIONS[type(act)],
+                    fn,
+                    code,
+                    in_place,
+                    BACKWARD_INTO.get(kind),
                 )
             )
+        self._workspaces: dict[int, Workspace] = {}
 
-    def forward(self, x: Tensor) -> tuple[Tensor, list[Tensor | None]]:
-        """Output (B, out) and the cache [x, z1, h1, z2, h2, ...] for :meth:`backward`
-        (z is None where the activation's backward does not need it)."""
-        cache: list[Tensor | None] = [x]
-        for layer in self.layers:
-            z, x = activate(layer.act, torch.addmm(layer.bias, x, layer.weight_t))
-            cache += [z, x]
-        return x, cache
+    def workspace(self, batch: int) -> Workspace:
+        """The buffers for batch size ``batch`` (made at first use)."""
+        ws = self._workspaces.get(batch)
+        if ws is None:
+            ws = self._workspaces[batch] = Workspace(self.layers, batch)
+        return ws
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Output (B, out), a workspace buffer; the pass is cached for :meth:`backward`."""
+        ws = self.workspace(x.shape[0])
+        addmm = torch.addmm
+        for i, layer in enumerate(self.layers):
+            ws.x[i] = x
+            z = addmm(layer.bias, x, layer.weight_t, out=ws.z[i])
+            kind = layer.kind
+            if kind == _TANH:
+                x = z.tanh_()
+            elif kind == _IN_PLACE:
+                x = layer.forward_in_place(z)  # type: ignore[misc]
+            elif kind == _IDENTITY:
+                x = z
+            else:
+                x = layer.act[0](z)
+            ws.h[i] = x
+        return x
 
     def predict(self, x: Tensor) -> Tensor:
-        """Output only (no cache)."""
+        """Output only, a new tensor (B, out)."""
         for layer in self.layers:
             x = activate(layer.act, torch.addmm(layer.bias, x, layer.weight_t))[1]
         return x
 
     def backward(
         self,
-        cache: list[Tensor | None],
         grad: Tensor,
         *,
         params: bool = True,
         inputs: bool = False,
     ) -> Tensor | None:
-        """Back-propagate ``grad`` (B, out). With ``params``, writes dL/dW and dL/db into the
-        ``.grad`` views (overwriting them); with ``inputs``, returns dL/dx (B, in)."""
+        """Back-propagate ``grad`` (B, out) through the last :meth:`forward` at batch size B.
+        With ``params``, writes dL/dW and dL/db into the ``.grad`` views (overwriting them);
+        with ``inputs``, returns dL/dx (B, in), a workspace buffer."""
+        ws = self._workspaces[grad.shape[0]]
+        mm, tsum = torch.mm, torch.sum
         for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
-            h, x_in = cache[2 * i + 2], cache[2 * i]
-            assert h is not None and x_in is not None
-            grad = layer.act[1](grad, cache[2 * i + 1], h)
+            kind = layer.kind
+            if kind == _IDENTITY:
+                gt = ws.gt[i] if grad is ws.g[i] else grad.t()
+            else:
+                if kind == _TANH:
+                    grad = _tanh_bw(grad, ws.h[i], grad_input=ws.g[i])
+                else:
+                    grad = layer.backward_into(grad, ws.z[i], ws.h[i], ws.g[i])  # type: ignore[misc]
+                gt = ws.gt[i]
             if params:
-                torch.mm(grad.t(), x_in, out=layer.grad_weight)
-                torch.sum(grad, 0, out=layer.grad_bias)
+                mm(gt, ws.x[i], out=layer.grad_weight)
+                tsum(grad, 0, out=layer.grad_bias)
             if i > 0 or inputs:
-                grad = torch.mm(grad, layer.weight)
+                grad = mm(grad, layer.weight, out=ws.gin[i])
         return grad if inputs else None
+
+
+def scalar(value: float) -> Tensor:
+    """``value`` as a 0-dim float32 tensor. An elementwise op with a Python number first
+    converts it to a float32 tensor (three more aten calls); with this tensor it does not,
+    and computes the same numbers (the same float32 value, the same kernel)."""
+    return torch.tensor(value, dtype=torch.float32)
 
 
 def adam_denominator(
@@ -211,21 +308,29 @@ class FlatAdam:
         )
         self.exp_avg, self.exp_avg_sq = self.storage.exp_avg, self.storage.exp_avg_sq
         self._denom = torch.empty_like(self.exp_avg_sq)
+        self._one = scalar(1.0)
+        self._consts: dict[float, Tensor] = {}  # beta2, eps as 0-dim tensors
+        self._bias_correction2_sqrt = scalar(1.0)  # refilled at every step
         self.steps = 0
         self.sync_in()
 
     def step(self) -> None:
         group = self.optimizer.param_groups[0]
         lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
+        consts = self._consts
+        if beta2 not in consts or eps not in consts:
+            consts[beta2], consts[eps] = scalar(beta2), scalar(eps)
         self.steps += 1
-        self.storage.steps.add_(1.0)
+        self.storage.steps.add_(self._one)
         grad = self.flat.grad
         self.exp_avg.lerp_(grad, 1 - beta1)
-        self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+        self.exp_avg_sq.mul_(consts[beta2]).addcmul_(grad, grad, value=1 - beta2)
         bias_correction1 = 1 - beta1**self.steps
         bias_correction2 = 1 - beta2**self.steps
         step_size = lr / bias_correction1
-        denom = adam_denominator(self.exp_avg_sq, bias_correction2, eps, self._denom)
+        # adam_denominator() with the scalars as 0-dim tensors: the same numbers
+        denom = torch.sqrt(self.exp_avg_sq, out=self._denom)
+        denom.div_(self._bias_correction2_sqrt.fill_(bias_correction2**0.5)).add_(consts[eps])
         self.flat.data.addcdiv_(self.exp_avg, denom, value=-step_size)
 
     def sync_in(self) -> None:

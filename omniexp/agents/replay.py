@@ -60,12 +60,13 @@ class ReplayBuffer:
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         """Uniform sample of ``batch_size`` stored transitions (with replacement)."""
         idx = rng.integers(0, self.size, size=batch_size)
+        # ``take`` copies the same rows as ``array[idx]``, with less overhead per call
         return Batch(
-            self.obs[idx],
-            self.actions[idx],
-            self.rewards[idx],
-            self.next_obs[idx],
-            self.terminated[idx],
+            self.obs.take(idx, 0),
+            self.actions.take(idx, 0),
+            self.rewards.take(idx),
+            self.next_obs.take(idx, 0),
+            self.terminated.take(idx),
         )
 
     def state_dict(self) -> dict[str, Any]:

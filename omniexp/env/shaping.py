@@ -53,3 +53,37 @@ class PoseReachedBonus(RewardTerm):
             t.distance <= self.position_tol and abs(t.orientation_error) <= self.orientation_tol
         )
         return self.value if reached else 0.0
+
+
+class LogPoseProgress(RewardTerm):
+    """``k_logd ln((d_prev + eps_d) / (d + eps_d)) + k_logtheta ln((|e_prev| + eps_theta) /
+    (|e| + eps_theta))``: progress in log-distance [m] and log-orientation error [rad].
+
+    Halving the error pays the same at every scale, so the last centimetres and degrees are
+    worth as much as the first metres (the linear :class:`PoseProgress` pays ~0 there). It
+    is a difference of potentials, so oscillating about the target earns nothing.
+    """
+
+    def __init__(
+        self,
+        k_logd: float = 0.0,
+        k_logtheta: float = 0.0,
+        eps_d: float = 0.005,
+        eps_theta_deg: float = 0.25,
+    ) -> None:
+        for key, value in (("k_logd", k_logd), ("k_logtheta", k_logtheta)):
+            if not value >= 0:
+                raise ValueError(f"reward.{key}: must be >= 0, got {value}")
+        for key, value in (("eps_d", eps_d), ("eps_theta_deg", eps_theta_deg)):
+            if not value > 0:
+                raise ValueError(f"reward.{key}: must be > 0, got {value}")
+        self.k_logd, self.k_logtheta = float(k_logd), float(k_logtheta)
+        self.eps_d, self.eps_theta = float(eps_d), math.radians(eps_theta_deg)
+
+    def __call__(self, t: Transition) -> float:
+        prev_error = abs(_wrap(t.target[2] - t.prev_pose[2]))
+        position = math.log((t.prev_distance + self.eps_d) / (t.distance + self.eps_d))
+        orientation = math.log(
+            (prev_error + self.eps_theta) / (abs(t.orientation_error) + self.eps_theta)
+        )
+        return self.k_logd * position + self.k_logtheta * orientation

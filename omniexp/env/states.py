@@ -150,23 +150,66 @@ class PoseSinCosState(StateDefinition):
 
 class GoalRelativeState(StateDefinition):
     """Target offset in the robot frame (dx_body, dy_body) [m], wrap(theta_t - theta), and
-    the absolute position (x, y) so that a fixed obstacle layout stays learnable."""
+    the absolute position (x, y) so that a fixed obstacle layout stays learnable.
 
-    names = ("dx_body", "dy_body", "dtheta", "x", "y")
+    ``fine_position_scale`` [m] > 0 appends tanh(dx_body / s), tanh(dy_body / s), and
+    ``fine_orientation_scale_deg`` > 0 appends tanh(dtheta / s): the same offsets at a
+    resolution fit for the last centimetres and degrees (normalised, a 1 cm offset is
+    otherwise 0.0007 of the input range). Both 0 (default): the five entries only.
+    """
+
+    base_names: tuple[str, ...] = ("dx_body", "dy_body", "dtheta", "x", "y")
+
+    def __init__(
+        self,
+        normalize: bool = False,
+        fine_position_scale: float = 0.0,
+        fine_orientation_scale_deg: float = 0.0,
+    ) -> None:
+        for key, value in (
+            ("fine_position_scale", fine_position_scale),
+            ("fine_orientation_scale_deg", fine_orientation_scale_deg),
+        ):
+            if not value >= 0:
+                raise ValueError(f"state.{key}: must be >= 0 (0 = off), got {value}")
+        self.fine_position_scale = float(fine_position_scale)
+        self.fine_orientation_scale = math.radians(fine_orientation_scale_deg)
+        fine: tuple[str, ...] = ()
+        if self.fine_position_scale > 0:
+            fine += ("dx_fine", "dy_fine")
+        if self.fine_orientation_scale > 0:
+            fine += ("dtheta_fine",)
+        self.names = self.base_names + fine + self.extra_names()
+        super().__init__(normalize)
+
+    def extra_names(self) -> tuple[str, ...]:
+        """Names of the entries a subclass appends after the goal entries."""
+        return ()
 
     def _raw(
         self, x: float, y: float, theta: float, target: tuple[float, float, float]
     ) -> list[float]:
         dx, dy = target[0] - x, target[1] - y
         c, s = math.cos(theta), math.sin(theta)
-        return [c * dx + s * dy, -s * dx + c * dy, _wrap(target[2] - theta), x, y]
+        dx_body, dy_body = c * dx + s * dy, -s * dx + c * dy
+        dtheta = _wrap(target[2] - theta)
+        out = [dx_body, dy_body, dtheta, x, y]
+        if self.fine_position_scale > 0:
+            out += [
+                math.tanh(dx_body / self.fine_position_scale),
+                math.tanh(dy_body / self.fine_position_scale),
+            ]
+        if self.fine_orientation_scale > 0:
+            out.append(math.tanh(dtheta / self.fine_orientation_scale))
+        return out
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         reach = math.hypot(world.width, world.height) + POSITION_MARGIN
         low, high = _xy_bounds(world)
+        n_fine = len(self.names) - len(self.base_names) - len(self.extra_names())
         return (
-            np.array([-reach, -reach, -math.pi, *low]),
-            np.array([reach, reach, math.pi, *high]),
+            np.array([-reach, -reach, -math.pi, *low] + [-1.0] * n_fine),
+            np.array([reach, reach, math.pi, *high] + [1.0] * n_fine),
         )
 
 
@@ -180,19 +223,26 @@ class GoalObstaclesState(GoalRelativeState):
     """
 
     def __init__(
-        self, normalize: bool = False, n_obstacles: int = 2, sensing_range: float = 2.0
+        self,
+        normalize: bool = False,
+        n_obstacles: int = 2,
+        sensing_range: float = 2.0,
+        fine_position_scale: float = 0.0,
+        fine_orientation_scale_deg: float = 0.0,
     ) -> None:
         if n_obstacles < 1:
             raise ValueError(f"state.n_obstacles: must be >= 1, got {n_obstacles}")
         if not sensing_range > 0:
             raise ValueError(f"state.sensing_range: must be > 0, got {sensing_range}")
         self.n_obstacles, self.sensing_range = int(n_obstacles), float(sensing_range)
-        self.names = GoalRelativeState.names + tuple(
-            f"obstacle{i}_{k}" for i in range(self.n_obstacles) for k in ("dx", "dy", "near")
-        )
         self._obstacles: list[tuple[float, float, float]] = []
         self._robot_radius = 0.0
-        super().__init__(normalize)
+        super().__init__(normalize, fine_position_scale, fine_orientation_scale_deg)
+
+    def extra_names(self) -> tuple[str, ...]:
+        return tuple(
+            f"obstacle{i}_{k}" for i in range(self.n_obstacles) for k in ("dx", "dy", "near")
+        )
 
     def bind(self, world: World) -> spaces.Box:
         self._obstacles = [tuple(o) for o in world.obstacles.tolist()]  # type: ignore[misc]

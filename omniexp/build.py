@@ -8,7 +8,7 @@ on option names.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, cast
 
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
@@ -89,7 +89,9 @@ def make_env(
             target=list(e.target),
             d0=float(e.d0),
             max_episode_steps=int(e.max_episode_steps),
-            obstacles=OmegaConf.to_container(explicit) if explicit is not None else None,
+            obstacles=cast(list[list[float]], OmegaConf.to_container(explicit))
+            if explicit is not None
+            else None,
             obstacle_count=int(obstacles.count),
             obstacle_diameter_range=list(obstacles.diameter_range),
             layout_seed=int(obstacles.layout_seed),
@@ -110,7 +112,8 @@ LOOP_KEYS = ("batch_size", "buffer_size", "learning_starts", "noise")
 def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> DDPG:
     """The learner of ``cfg.agent`` (its ``_target_``) with the networks of ``cfg.network``."""
     n = cfg.network
-    node = {k: v for k, v in OmegaConf.to_container(cfg.agent).items() if k not in LOOP_KEYS}
+    agent_cfg = cast(dict[str, Any], OmegaConf.to_container(cfg.agent))
+    node = {k: v for k, v in agent_cfg.items() if k not in LOOP_KEYS}
     try:
         agent = instantiate(
             node,

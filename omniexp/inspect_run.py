@@ -39,15 +39,14 @@ def inspect_run(run_dir: Path, steps: int, every: int) -> list[dict[str, object]
     the first row also holds ``q_action_spread`` at the start state."""
     cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
     env = make_env(cfg, evaluation=True)  # type: ignore[arg-type]
-    agent = make_agent(cfg, env.observation_space.shape[0], env.action_space.shape[0])  # type: ignore[arg-type]
+    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+    assert obs_shape is not None and act_shape is not None
+    act_dim = act_shape[0]
+    agent = make_agent(cfg, obs_shape[0], act_dim)  # type: ignore[arg-type]
     agent.load_state_dict(load_checkpoint(run_dir / "checkpoints" / "last.pt")["agent"])
     obs, _ = env.reset()
     rows: list[dict[str, object]] = [
-        {
-            "q_action_spread_at_start": round(
-                q_action_spread(agent, obs, env.action_space.shape[0]), 4
-            )
-        }
+        {"q_action_spread_at_start": round(q_action_spread(agent, obs, act_dim), 4)}
     ]
     for step in range(steps):
         action = agent.act(obs)

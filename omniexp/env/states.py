@@ -245,7 +245,7 @@ class GoalObstaclesState(GoalRelativeState):
         )
 
     def bind(self, world: World) -> spaces.Box:
-        self._obstacles = [tuple(o) for o in world.obstacles.tolist()]  # type: ignore[misc]
+        self._obstacles = [(float(x), float(y), float(r)) for x, y, r in world.obstacles.tolist()]
         self._robot_radius = float(world.robot_radius)
         return super().bind(world)
 

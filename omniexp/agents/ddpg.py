@@ -130,18 +130,26 @@ class DDPG:
             name: FlatParams(getattr(self, name), *(storage.params[name] if storage else ()))
             for name in NETWORKS
         }
+        # the two optimisers step one after the other: one buffer for their denominators
+        scratch = torch.empty(max(self._flat[n].data.numel() for n in ("actor", "critic")))
         self._adam = {
             name: FlatAdam(
                 self._flat[name],
                 getattr(self, f"{name}_opt"),
                 storage.adam[name] if storage else None,
+                scratch,
             )
             for name in ("actor", "critic")
         }
+        # A target network's passes end before its online network's begin (and the act()
+        # batch size has its own buffers): each pair shares its buffers.
         self._k_actor = MLPKernel(self.actor.net)
-        self._k_actor_target = MLPKernel(self.actor_target.net)
+        self._k_actor_target = MLPKernel(self.actor_target.net, share=self._k_actor)
         self._k_critics = [MLPKernel(c.net) for c in self._critic_nets(self.critic)]
-        self._k_critic_targets = [MLPKernel(c.net) for c in self._critic_nets(self.critic_target)]
+        self._k_critic_targets = [
+            MLPKernel(c.net, share=k)
+            for c, k in zip(self._critic_nets(self.critic_target), self._k_critics, strict=True)
+        ]
         self._bufs: dict[int, _Buffers] = {}
 
     def _buffers(self, batch: int) -> _Buffers:
@@ -157,7 +165,7 @@ class DDPG:
                 xt=torch.empty(batch, width),
                 diff=[torch.empty(batch, 1) for _ in self._k_critics],
                 neg_inv_b=torch.full((batch, 1), -1.0 / batch),
-                grad_action=critic.workspace(batch).gin[0][:, width - act_dim :],
+                grad_action=critic.workspace(batch).gin[:, width - act_dim :],
                 two_over_b=scalar(2.0 / batch),
             )
         return buf
@@ -265,7 +273,7 @@ class DDPG:
             term = np.float32(_mean(diff**2))
             loss = term if loss is None else np.float32(loss + term)
             # d mean((q - y)^2) / dq = 2 (q - y) / B, exactly as autograd's pow/mean backward.
-            kernel.backward(torch.mul(diff, buf.two_over_b, out=kernel.workspace(b).g[-1]))
+            kernel.backward(torch.mul(diff, buf.two_over_b, out=kernel.workspace(b).d[-1]))
             if i == 0:
                 q_mean = _mean(q)
         assert loss is not None

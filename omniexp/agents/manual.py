@@ -124,30 +124,24 @@ class _Layer:
 
 
 class Workspace:
-    """Preallocated buffers of one :class:`MLPKernel` at one batch size B: per layer the
-    pre-activation ``z`` (B, out) (also the output where the activation runs in place),
-    the output ``h``, the input ``x`` (set by :meth:`MLPKernel.forward`), the activation's
-    gradient ``g`` (B, out) with its transpose ``gt``, and the input gradient ``gin`` (B, in).
+    """Preallocated buffers of one :class:`MLPKernel` at one batch size B, per layer: the
+    pre-activation ``z`` (B, out) (also the output where the activation runs in place), the
+    output ``h`` and the input ``x`` (both set by :meth:`MLPKernel.forward`), and ``d``
+    (B, out), the loss gradient with respect to the layer's output and then, in place, its
+    pre-activation, with its transpose ``dt``; ``gin`` (B, in) is the first layer's input
+    gradient. Layer i's input gradient is written into ``d[i - 1]``.
 
     A forward pass overwrites the buffers of the previous one: what it returns is valid until
-    the kernel's next pass at the same batch size.
+    the next pass that uses this workspace.
     """
 
     def __init__(self, layers: list[_Layer], batch: int) -> None:
-        self.x: list[Tensor] = []
-        self.z: list[Tensor] = []
-        self.h: list[Tensor] = []
-        self.g: list[Tensor] = []
-        self.gin: list[Tensor] = []
-        for layer in layers:
-            out, inp = layer.weight.shape
-            z = torch.empty(batch, out)
-            self.x.append(z)  # placeholder until the first forward
-            self.z.append(z)
-            self.h.append(z)
-            self.g.append(torch.empty(batch, out))
-            self.gin.append(torch.empty(batch, inp))
-        self.gt = [g.t() for g in self.g]
+        self.z = [torch.empty(batch, layer.weight.shape[0]) for layer in layers]
+        self.x: list[Tensor] = list(self.z)  # placeholders until the first forward
+        self.h: list[Tensor] = list(self.z)
+        self.d = [torch.empty_like(z) for z in self.z]
+        self.dt = [d.t() for d in self.d]
+        self.gin = torch.empty(batch, layers[0].weight.shape[1])
 
 
 class MLPKernel:
@@ -157,10 +151,12 @@ class MLPKernel:
     gradients into the layers' ``.grad`` views. Shapes: input (B, in), output (B, out).
     Intermediate results live in a :class:`Workspace` per batch size (no allocation per
     pass): the tensors :meth:`forward` and :meth:`backward` return are overwritten by the
-    kernel's next pass at the same batch size; :meth:`predict` returns a new tensor.
+    next pass at the same batch size; :meth:`predict` returns a new tensor. ``share`` (a
+    kernel of the same shapes, e.g. the online network of a target network) makes both
+    kernels use the same workspaces: less memory, for passes that do not interleave.
     """
 
-    def __init__(self, net: nn.Sequential) -> None:
+    def __init__(self, net: nn.Sequential, share: MLPKernel | None = None) -> None:
         mods = list(net)
         if len(mods) % 2 or not all(isinstance(m, nn.Linear) for m in mods[::2]):
             raise ValueError("manual backend: expected Linear, activation pairs")
@@ -192,6 +188,11 @@ class MLPKernel:
                 )
             )
         self._workspaces: dict[int, Workspace] = {}
+        if share is not None:
+            shapes = [layer.weight.shape for layer in self.layers]
+            if shapes != [layer.weight.shape for layer in share.layers]:
+                raise ValueError("manual backend: a shared workspace needs the same shapes")
+            self._workspaces = share._workspaces
 
     def workspace(self, batch: int) -> Workspace:
         """The buffers for batch size ``batch`` (made at first use)."""
@@ -232,27 +233,27 @@ class MLPKernel:
         params: bool = True,
         inputs: bool = False,
     ) -> Tensor | None:
-        """Back-propagate ``grad`` (B, out) through the last :meth:`forward` at batch size B.
-        With ``params``, writes dL/dW and dL/db into the ``.grad`` views (overwriting them);
-        with ``inputs``, returns dL/dx (B, in), a workspace buffer."""
+        """Back-propagate ``grad`` (B, out) through the last :meth:`forward` at batch size B
+        (``grad`` may be the workspace's ``d[-1]``: then no transpose is taken). With
+        ``params``, writes dL/dW and dL/db into the ``.grad`` views (overwriting them); with
+        ``inputs``, returns dL/dx (B, in), the workspace's ``gin``."""
         ws = self._workspaces[grad.shape[0]]
         mm, tsum = torch.mm, torch.sum
         for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
             kind = layer.kind
-            if kind == _IDENTITY:
-                gt = ws.gt[i] if grad is ws.g[i] else grad.t()
-            else:
-                if kind == _TANH:
-                    grad = _tanh_bw(grad, ws.h[i], grad_input=ws.g[i])
-                else:
-                    grad = layer.backward_into(grad, ws.z[i], ws.h[i], ws.g[i])  # type: ignore[misc]
-                gt = ws.gt[i]
+            d = ws.d[i]
+            if kind == _TANH:
+                grad = _tanh_bw(grad, ws.h[i], grad_input=d)  # in place when grad is d
+            elif kind != _IDENTITY:
+                grad = layer.backward_into(grad, ws.z[i], ws.h[i], d)  # type: ignore[misc]
             if params:
-                mm(gt, ws.x[i], out=layer.grad_weight)
+                mm(ws.dt[i] if grad is d else grad.t(), ws.x[i], out=layer.grad_weight)
                 tsum(grad, 0, out=layer.grad_bias)
-            if i > 0 or inputs:
-                grad = mm(grad, layer.weight, out=ws.gin[i])
+            if i > 0:
+                grad = mm(grad, layer.weight, out=ws.d[i - 1])
+            elif inputs:
+                grad = mm(grad, layer.weight, out=ws.gin)
         return grad if inputs else None
 
 
@@ -288,12 +289,18 @@ class FlatAdam:
     Reads lr, betas and eps from ``optimizer.param_groups[0]`` at every step and keeps its
     moments as views in ``optimizer.state`` (torch's layout; each parameter's ``step`` is one
     element of ``storage.steps``), so ``optimizer.state_dict()`` is a normal Adam checkpoint.
-    The optimizer's current state is copied into ``storage`` (new zeros by default). Weight
-    decay, amsgrad and maximize are not supported.
+    The optimizer's current state is copied into ``storage`` (new zeros by default). The
+    denominator is computed in ``scratch`` (at least P elements; may be shared by optimizers
+    that do not step at the same time; new by default). Weight decay, amsgrad and maximize
+    are not supported.
     """
 
     def __init__(
-        self, flat: FlatParams, optimizer: torch.optim.Adam, storage: AdamStorage | None = None
+        self,
+        flat: FlatParams,
+        optimizer: torch.optim.Adam,
+        storage: AdamStorage | None = None,
+        scratch: Tensor | None = None,
     ) -> None:
         group = optimizer.param_groups[0]
         if len(optimizer.param_groups) != 1 or group["weight_decay"] or group["amsgrad"]:
@@ -307,7 +314,8 @@ class FlatAdam:
             torch.zeros(len(flat.params)),
         )
         self.exp_avg, self.exp_avg_sq = self.storage.exp_avg, self.storage.exp_avg_sq
-        self._denom = torch.empty_like(self.exp_avg_sq)
+        n = flat.data.numel()
+        self._denom = torch.empty(n) if scratch is None else scratch[:n]
         self._one = scalar(1.0)
         self._consts: dict[float, Tensor] = {}  # beta2, eps as 0-dim tensors
         self._bias_correction2_sqrt = scalar(1.0)  # refilled at every step

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,11 +29,15 @@ class ReplayBuffer:
         if capacity < 1:
             raise ValueError(f"agent.buffer_size: must be >= 1, got {capacity}")
         self.capacity = int(capacity)
-        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.actions = np.zeros((capacity, act_dim), dtype=np.float32)
-        self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.terminated = np.zeros(capacity, dtype=np.float32)
+        # One row per transition, [obs, action, reward, next_obs, terminated]: a sample reads
+        # B rows (a cache line or two each), not B scattered entries of five arrays. The
+        # per-field arrays are views of it.
+        self.rows = np.zeros((capacity, 2 * obs_dim + act_dim + 2), dtype=np.float32)
+        fields = np.cumsum([0, obs_dim, act_dim, 1, obs_dim, 1])
+        self._fields = [slice(int(a), int(b)) for a, b in itertools.pairwise(fields)]
+        obs, actions, rewards, next_obs, terminated = (self.rows[:, f] for f in self._fields)
+        self.obs, self.actions, self.next_obs = obs, actions, next_obs
+        self.rewards, self.terminated = rewards[:, 0], terminated[:, 0]
         self.position = 0
         self.size = 0
 
@@ -60,14 +65,9 @@ class ReplayBuffer:
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         """Uniform sample of ``batch_size`` stored transitions (with replacement)."""
         idx = rng.integers(0, self.size, size=batch_size)
-        # ``take`` copies the same rows as ``array[idx]``, with less overhead per call
-        return Batch(
-            self.obs.take(idx, 0),
-            self.actions.take(idx, 0),
-            self.rewards.take(idx),
-            self.next_obs.take(idx, 0),
-            self.terminated.take(idx),
-        )
+        rows = self.rows.take(idx, 0)  # = rows[idx], with less overhead per call
+        obs, actions, rewards, next_obs, terminated = (rows[:, f].copy() for f in self._fields)
+        return Batch(obs, actions, rewards[:, 0], next_obs, terminated[:, 0])
 
     def state_dict(self) -> dict[str, Any]:
         n = self.size

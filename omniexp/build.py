@@ -23,7 +23,7 @@ from omniexp.env.rewards import RewardTerm
 from omniexp.env.states import StateDefinition
 from omniexp.env.terminations import TerminationRule
 from omniexp.sim.kinematics import Kinematics
-from omniexp.train.trainer import Trainer, TrainerSettings
+from omniexp.train.trainer import FINAL_POLICIES, Trainer, TrainerSettings
 
 
 class ConfigError(ValueError):
@@ -168,7 +168,13 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
         log_interval=int(t.log_interval),
         progress=bool(t.progress),
         eval_images=bool(t.eval_images),
+        final_policy=str(t.final_policy),
     )
+    if settings.final_policy not in FINAL_POLICIES:
+        raise ConfigError(
+            f"trainer.final_policy: must be one of {', '.join(FINAL_POLICIES)}, "
+            f"got {settings.final_policy!r}"
+        )
     checks = {
         "trainer.total_steps": (settings.total_steps, 1),
         "agent.learning_starts": (settings.learning_starts, 0),

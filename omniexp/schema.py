@@ -177,6 +177,7 @@ class TrainerConfig:
     torch_threads: int = MISSING
     progress: bool = MISSING
     eval_images: bool = MISSING
+    final_policy: str = "last"
 
 
 @dataclass

@@ -12,3 +12,4 @@ objective: final_position_error   # metrics.json key the task returns (Optuna mi
 torch_threads: 1
 progress: true
 eval_images: true
+final_policy: last             # last | best: report the best greedy evaluation's policy (keeps last_*)

@@ -163,7 +163,7 @@ class PopulationTrainer:
                     self._guard(m, self._save, m)
         finals: list[dict[str, Any] | None] = [None] * len(self.members)
         for i, m in self._active():
-            finals[i] = self._guard(m, m.trainer.evaluate, m.logger)
+            finals[i] = self._guard(m, m.trainer.final_evaluation, m.logger)
         wall = time.perf_counter() - start
         for m in self.members:
             m.trainer.wall_time = wall

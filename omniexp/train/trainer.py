@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import random
@@ -39,6 +40,9 @@ class TrainerSettings:
         log_interval: training scalars every this many env steps.
         progress: show a tqdm bar.
         eval_images: log the Figure-3 trajectory image at each evaluation.
+        final_policy: ``last`` reports the policy at ``total_steps``; ``best`` reports the
+            policy of the best greedy evaluation on the way (:func:`selection_score`; SB3's
+            EvalCallback practice), with the last policy's numbers kept as ``last_*``.
     """
 
     total_steps: int = 50_000
@@ -50,6 +54,21 @@ class TrainerSettings:
     log_interval: int = 250
     progress: bool = True
     eval_images: bool = True
+    final_policy: str = "last"
+
+
+FINAL_POLICIES = ("last", "best")
+
+#: metrics of the last policy that a ``final_policy=best`` run keeps as ``last_<key>``.
+LAST_KEYS = ("final_position_error", "orientation_error_deg", "success", "collision", "out_of_map")
+
+
+def selection_score(metrics: dict[str, Any]) -> float:
+    """Lower is better: position error [m] + orientation error [deg] / 100 (1 cm ~ 1 deg),
+    infinite for an episode that collides or leaves the map."""
+    if metrics["collision"] or metrics["out_of_map"]:
+        return math.inf
+    return float(metrics["final_position_error"]) + float(metrics["orientation_error_deg"]) / 100
 
 
 class Trainer:
@@ -92,6 +111,7 @@ class Trainer:
         self.learner_stats: dict[str, float] = {}
         self.obs = np.zeros(0)
         self.wall_time = 0.0
+        self.best: dict[str, Any] | None = None  # {step, score, actor}: final_policy=best
         self.finished = False  # the final evaluation, HParams and checkpoint are written
 
     # -- state ---------------------------------------------------------------------------
@@ -111,6 +131,7 @@ class Trainer:
             "learner_stats": dict(self.learner_stats),
             "obs": self.obs.copy(),
             "wall_time": self.wall_time,
+            "best": self.best,
             "finished": self.finished,
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
@@ -135,6 +156,7 @@ class Trainer:
         self.learner_stats = dict(state["learner_stats"])
         self.obs = np.asarray(state["obs"], dtype=np.float32)
         self.wall_time = float(state["wall_time"])
+        self.best = state.get("best")
         self.finished = bool(state["finished"])
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
@@ -277,7 +299,7 @@ class Trainer:
         bar.close()
         if self.finished:
             return dict(self.last_eval)
-        final = self.evaluate(logger)
+        final = self.final_evaluation(logger)
         self.wall_time = time.perf_counter() - start
         return final
 
@@ -351,6 +373,41 @@ class Trainer:
         self.last_eval = metrics
         self.last_path = result.path
         self.evaluations.append({"step": self.step, **numeric})
+        self._remember_if_best(metrics)
+        return metrics
+
+    def _remember_if_best(self, metrics: dict[str, Any]) -> None:
+        if self.s.final_policy != "best":
+            return
+        score = selection_score(metrics)
+        if self.best is None or score < self.best["score"]:
+            actor = {k: v.detach().clone() for k, v in self.agent.actor.state_dict().items()}
+            self.best = {"step": self.step, "score": score, "actor": actor}
+
+    def final_evaluation(self, logger: RunLogger) -> dict[str, Any]:
+        """The evaluation at ``total_steps``; with ``final_policy=best``, then the greedy
+        episode of the best evaluated policy, whose metrics are returned (``selected_step``
+        says which), the last policy's kept as ``last_<key>``."""
+        last = self.evaluate(logger)
+        if self.s.final_policy != "best" or self.best is None:
+            return last
+        actor = copy.deepcopy(self.agent.actor)
+        actor.load_state_dict(self.best["actor"])
+
+        def policy(obs: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                x = torch.as_tensor(obs, dtype=torch.float32)[None]
+                return actor(x)[0].numpy()
+
+        result = run_episode(self.eval_env, policy)
+        metrics: dict[str, Any] = dict(result.metrics)
+        metrics["q_start"] = last["q_start"]
+        metrics["selected_step"] = int(self.best["step"])
+        metrics.update({f"last_{k}": last[k] for k in LAST_KEYS})
+        numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
+        logger.scalars({f"selected/{k}": v for k, v in numeric.items()}, self.step)
+        self.last_eval = metrics
+        self.last_path = result.path
         return metrics
 
     def write_evaluations(self, path: str | Path) -> None:

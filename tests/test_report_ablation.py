@@ -40,6 +40,11 @@ STEPS: list[tuple[str, dict[str, Any]]] = [
     ("a4_goal_obstacles", {"state._target_": "omniexp.env.states.GoalObstaclesState"}),
     ("a5_exploring_starts", {"env.random_start_prob": 0.5}),
     ("a6_td3", {"agent._target_": "omniexp.agents.ddpg.TD3", "agent.actor_lr": 1e-3}),
+    ("a7_log_progress", {"reward.k_logd": 2.0, "reward.k_logtheta": 1.0}),
+    (
+        "a8_fine_state",
+        {"state.fine_position_scale": 0.2, "state.fine_orientation_scale_deg": 10.0},
+    ),
 ]
 #: The top-level part of the config each step may change (besides ``ablation``).
 TOUCHES = {
@@ -50,6 +55,8 @@ TOUCHES = {
     "a4_goal_obstacles": ("state.",),
     "a5_exploring_starts": ("env.",),
     "a6_td3": ("agent.",),
+    "a7_log_progress": ("reward.",),
+    "a8_fine_state": ("state.",),
 }
 
 
@@ -116,8 +123,10 @@ def test_a9_is_experiment_best() -> None:
     assert best.ablation is None
     assert flat(a9) == flat(best)
     validate(a9)
-    # the steps reach best so far: the last row repeats a6 until best.yaml changes
-    assert changed(flat(composed("ablation=a6_td3")), flat(best)) == set()
+    # the steps reach best but for the reporting rule: a9 trains exactly as a8
+    assert changed(flat(composed("ablation=a8_fine_state")), flat(best)) == {
+        "trainer.final_policy"
+    }
 
 
 def test_no_ablation_by_default_and_metadata_is_typed() -> None:

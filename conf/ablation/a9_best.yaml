@@ -1,7 +1,7 @@
 # @package _global_
 # Ablation step 9: exactly experiment=best, whatever conf/experiment/best.yaml holds now
-# (tests/test_report_ablation.py checks it). While best.yaml adds nothing to step 6 this row
-# repeats step 6; when best.yaml changes, this row shows what the changes since step 6 bought.
+# (tests/test_report_ablation.py checks it): step 8 + trainer.final_policy=best, i.e. the
+# same training as step 8, reporting the best greedy evaluation's policy instead of the last.
 defaults:
   - /experiment@_global_: best
   - _self_

@@ -1,7 +1,8 @@
 # @package _global_
 # The best configuration found so far (docs/results.md has the ablation that led here):
-# goal-relative normalised state with range sensing of the 2 nearest obstacles, a
-# minimum-time shaped reward that ends on reaching the pose,
+# goal-relative normalised state with range sensing of the 2 nearest obstacles and fine
+# goal features, a minimum-time shaped reward with log-progress terms that ends on reaching
+# the pose (0.01 m, 0.5 deg),
 # exploring starts for training episodes, TD3, a longer horizon and faster target updates.
 # Network, batch, buffer and wheel limit are the paper's.
 #   python -m omniexp.run experiment=best
@@ -13,6 +14,11 @@ defaults:
   - override /termination: pose_reached
 state:
   normalize: true
+  fine_position_scale: 0.2        # m: tanh(offset / 0.2) features for the last centimetres
+  fine_orientation_scale_deg: 10  # deg: tanh(dtheta / 10 deg)
+reward:
+  k_logd: 2.0                     # log-progress shaping: halving an error pays the same
+  k_logtheta: 1.0                 # at every scale
 env:
   random_start_prob: 0.5
 agent:
@@ -22,3 +28,4 @@ agent:
 trainer:
   total_steps: 100000
   eval_interval: 10000
+  final_policy: best              # report the best greedy evaluation's policy (last_*: the last)

@@ -159,15 +159,16 @@ class DDPG:
             critic = self._k_critics[0]
             width = critic.layers[0].weight.shape[1]
             act_dim = self._k_actor.layers[-1].weight.shape[0]
-            buf = self._bufs[batch] = _Buffers(
-                x=torch.empty(batch, width),
-                xa=torch.empty(batch, width),
-                xt=torch.empty(batch, width),
-                diff=[torch.empty(batch, 1) for _ in self._k_critics],
-                neg_inv_b=torch.full((batch, 1), -1.0 / batch),
-                grad_action=critic.workspace(batch).gin[:, width - act_dim :],
-                two_over_b=scalar(2.0 / batch),
-            )
+            with torch.inference_mode(False):  # normal tensors, writable in and out of it
+                buf = self._bufs[batch] = _Buffers(
+                    x=torch.empty(batch, width),
+                    xa=torch.empty(batch, width),
+                    xt=torch.empty(batch, width),
+                    diff=[torch.empty(batch, 1) for _ in self._k_critics],
+                    neg_inv_b=torch.full((batch, 1), -1.0 / batch),
+                    grad_action=critic.workspace(batch).gin[:, width - act_dim :],
+                    two_over_b=scalar(2.0 / batch),
+                )
         return buf
 
     def use_storage(self, storage: ManualStorage) -> None:
@@ -197,8 +198,11 @@ class DDPG:
             x = torch.from_numpy(obs[None])
         else:
             x = torch.as_tensor(obs, dtype=torch.float32)[None]
-        if self.backend == "manual":  # the kernels read detached weights: no graph is built
-            return self._k_actor.predict(x)[0].numpy()
+        if self.backend == "manual":
+            # Inference mode (as in the update): the kernels build no graph, and torch
+            # skips its autograd dispatch; the output buffer is copied out.
+            with torch.inference_mode():
+                return self._k_actor.forward(x).numpy()[0].copy()
         with torch.no_grad():
             return self.actor(x)[0].numpy()
 
@@ -220,9 +224,11 @@ class DDPG:
 
     def target(self, batch: Batch) -> torch.Tensor:
         """The critic regression target y, shape (B, 1)."""
+        if self.backend == "manual":
+            with torch.inference_mode():
+                y = self._q_target_manual(self._tensors(batch))
+            return y.clone()  # a normal tensor
         with torch.no_grad():
-            if self.backend == "manual":
-                return self._q_target_manual(self._tensors(batch))
             return self._q_target(self._tensors(batch))
 
     def _q_target_manual(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -247,7 +253,10 @@ class DDPG:
     def update(self, batch: Batch) -> dict[str, float]:
         """One learner step on a minibatch; returns losses and the mean Q."""
         if self.backend == "manual":
-            stats = self._update_manual(self._tensors(batch))
+            # No graph is built: inference mode skips torch's autograd dispatch per op
+            # (the buffers and parameters written are normal tensors: allowed, same numbers).
+            with torch.inference_mode():
+                stats = self._update_manual(self._tensors(batch))
         else:
             stats = self._update_autograd(self._tensors(batch))
         if not all(math.isfinite(v) for v in stats.values()):

@@ -136,12 +136,13 @@ class Workspace:
     """
 
     def __init__(self, layers: list[_Layer], batch: int) -> None:
-        self.z = [torch.empty(batch, layer.weight.shape[0]) for layer in layers]
+        with torch.inference_mode(False):  # normal tensors, writable in and out of it
+            self.z = [torch.empty(batch, layer.weight.shape[0]) for layer in layers]
+            self.d = [torch.empty_like(z) for z in self.z]
+            self.dt = [d.t() for d in self.d]
+            self.gin = torch.empty(batch, layers[0].weight.shape[1])
         self.x: list[Tensor] = list(self.z)  # placeholders until the first forward
         self.h: list[Tensor] = list(self.z)
-        self.d = [torch.empty_like(z) for z in self.z]
-        self.dt = [d.t() for d in self.d]
-        self.gin = torch.empty(batch, layers[0].weight.shape[1])
 
 
 class MLPKernel:
@@ -151,7 +152,7 @@ class MLPKernel:
     gradients into the layers' ``.grad`` views. Shapes: input (B, in), output (B, out).
     Intermediate results live in a :class:`Workspace` per batch size (no allocation per
     pass): the tensors :meth:`forward` and :meth:`backward` return are overwritten by the
-    next pass at the same batch size; :meth:`predict` returns a new tensor. ``share`` (a
+    next pass at the same batch size. ``share`` (a
     kernel of the same shapes, e.g. the online network of a target network) makes both
     kernels use the same workspaces: less memory, for passes that do not interleave.
     """
@@ -220,12 +221,6 @@ class MLPKernel:
             ws.h[i] = x
         return x
 
-    def predict(self, x: Tensor) -> Tensor:
-        """Output only, a new tensor (B, out)."""
-        for layer in self.layers:
-            x = activate(layer.act, torch.addmm(layer.bias, x, layer.weight_t))[1]
-        return x
-
     def backward(
         self,
         grad: Tensor,
@@ -261,7 +256,8 @@ def scalar(value: float) -> Tensor:
     """``value`` as a 0-dim float32 tensor. An elementwise op with a Python number first
     converts it to a float32 tensor (three more aten calls); with this tensor it does not,
     and computes the same numbers (the same float32 value, the same kernel)."""
-    return torch.tensor(value, dtype=torch.float32)
+    with torch.inference_mode(False):
+        return torch.tensor(value, dtype=torch.float32)
 
 
 def adam_denominator(

@@ -88,11 +88,13 @@ REPRODUCE = [
         ["experiment=table5", "state.normalize=true", "reward.scale=0.01"],
     ),
     ("table6", "omniexp.run", ["experiment=table6", "seed=0"]),
-    ("best", "omniexp.run", ["experiment=best", "seed=range(0,10)"]),
+    # experiment=best as the last ablation row (ablation=a9_best is experiment=best plus the
+    # row's metadata): 10 seeds on layout 0, and seed 0 on 10 layouts it was not tuned on
+    ("best", "omniexp.run", ["ablation=a9_best", "seed=range(0,10)"]),
     (
         "best_layouts",
         "omniexp.run",
-        ["experiment=best", "env.obstacles.layout_seed=range(100,110)"],
+        ["ablation=a9_best", "seed=0", "env.obstacles.layout_seed=range(100,110)"],
     ),
     (
         "floor",
@@ -100,9 +102,12 @@ REPRODUCE = [
         ["env.obstacles.layout_seed=0,100,101,102,103,104,105,106,107,108,109"],
     ),
     ("floor_table6", "omniexp.floor", ["env.target.2=range(30,301,30)"]),
-    # the ablation table: conf/ablation/ a0_paper ... a9_best, reported with --format ablation
-    ("ablation", "omniexp.run", ["ablation=glob(a*)", "seed=range(0,10)"]),
+    # the ablation table: conf/ablation/ a0_paper ... a8_fine_state on 5 seeds, next to the
+    # 10 seeds of a9_best ("best" above, same folder), reported with --format ablation
+    ("ablation", "omniexp.run", ["ablation=glob(a*,exclude=a9*)", "seed=range(0,5)"]),
 ]
+#: Sweeps that share a folder with another one (name -> folder under multirun/reproduce).
+SWEEP_FOLDER = {"best": "ablation"}
 
 
 @nox.session(python=PYTHON)
@@ -129,10 +134,10 @@ def reproduce(session: nox.Session) -> None:
                 "trainer.progress=false",
             ]
         )
-        sweep_dir = root / name
+        sweep_dir = root / SWEEP_FOLDER.get(name, name)
         session.run(
             "python", "-m", module, "-m", *overrides, *launcher, f"hydra.sweep.dir={sweep_dir}"
         )
         fmt = ["--format", "paper"] if name.startswith("table") else []
-        fmt = ["--format", "ablation"] if name == "ablation" else fmt
+        fmt = ["--format", "ablation"] if sweep_dir.name == "ablation" else fmt
         session.run("python", "-m", "omniexp.report", str(sweep_dir), *fmt)

@@ -66,8 +66,10 @@ class ReplayBuffer:
         """Uniform sample of ``batch_size`` stored transitions (with replacement)."""
         idx = rng.integers(0, self.size, size=batch_size)
         rows = self.rows.take(idx, 0)  # = rows[idx], with less overhead per call
-        obs, actions, rewards, next_obs, terminated = (rows[:, f].copy() for f in self._fields)
-        return Batch(obs, actions, rewards[:, 0], next_obs, terminated[:, 0])
+        obs, actions, rewards, next_obs, terminated = (rows[:, f] for f in self._fields)
+        # The networks' inputs as contiguous arrays; the others are views of ``rows`` (only
+        # copied or used elementwise: the same numbers whatever their strides).
+        return Batch(obs.copy(), actions, rewards[:, 0], next_obs.copy(), terminated[:, 0])
 
     def state_dict(self) -> dict[str, Any]:
         n = self.size

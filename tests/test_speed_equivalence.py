@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from omniexp.agents.ddpg import DDPG, TD3
-from omniexp.agents.replay import Batch
+from omniexp.agents.replay import Batch, ReplayBuffer
 
 OBS, ACT = 3, 3
 
@@ -131,3 +131,63 @@ def test_modules_alias_the_flat_parameters() -> None:
 def test_unknown_backend_is_rejected() -> None:
     with pytest.raises(ValueError, match=r"agent\.backend: must be one of manual, autograd"):
         DDPG(OBS, ACT, backend="jax")
+
+
+def test_interleaved_act_and_target_keep_the_update_exact() -> None:
+    """act() and target() between updates (as the trainer and evaluation call them) share
+    no state with the update: both backends still match, and what they returned stays put."""
+    ref, fast = pair(TD3, policy_delay=2)
+    rng = np.random.default_rng(4)
+    kept = []
+    for _ in range(5):
+        batch = make_batch(rng)
+        for agent in (ref, fast):
+            torch.manual_seed(7)  # TD3's target smoothing draws from torch's RNG
+            y, action = agent.target(batch), agent.act(batch.obs[0])
+            kept.append((action, action.copy(), y, y.clone()))
+        torch.manual_seed(123)
+        s_ref = ref.update(batch)
+        torch.manual_seed(123)
+        assert fast.update(batch) == s_ref
+    assert_same(ref, fast)
+    for action, action_then, y, y_then in kept:
+        np.testing.assert_array_equal(action, action_then)
+        assert torch.equal(y, y_then)
+        assert not y.is_inference()
+
+
+def test_replay_sample_is_the_stored_transitions() -> None:
+    """One row per transition: a sample returns, field by field, exactly the indexed
+    transitions (what per-field arrays indexed with the same draw return), after wrap-around
+    and a state round trip."""
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(50, OBS, ACT)
+    stored = []
+    for i in range(70):
+        t = (
+            rng.normal(size=OBS).astype(np.float32),
+            rng.uniform(-1, 1, ACT).astype(np.float32),
+            float(rng.normal(0, 30)),
+            rng.normal(size=OBS).astype(np.float32),
+            bool(i % 7 == 0),
+        )
+        buf.add(*t)
+        stored.append(t)
+    assert len(buf) == 50 and buf.position == 20
+    restored = ReplayBuffer(50, OBS, ACT)
+    restored.load_state_dict(buf.state_dict())
+    for source in (buf, restored):
+        draw = np.random.default_rng(9)
+        batch = source.sample(64, draw)
+        idx = np.random.default_rng(9).integers(0, 50, size=64)
+        ring = stored[50:] + stored[20:50]  # slot j holds transition ring[j]
+        for field, k in (("obs", 0), ("actions", 1), ("next_obs", 3)):
+            want = np.stack([ring[j][k] for j in idx])
+            np.testing.assert_array_equal(getattr(batch, field), want)
+        np.testing.assert_array_equal(
+            batch.rewards, np.array([ring[j][2] for j in idx], dtype=np.float32)
+        )
+        np.testing.assert_array_equal(
+            batch.terminated, np.array([float(ring[j][4]) for j in idx], dtype=np.float32)
+        )
+        assert batch.obs.flags.c_contiguous and batch.next_obs.flags.c_contiguous

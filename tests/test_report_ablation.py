@@ -124,9 +124,7 @@ def test_a9_is_experiment_best() -> None:
     assert flat(a9) == flat(best)
     validate(a9)
     # the steps reach best but for the reporting rule: a9 trains exactly as a8
-    assert changed(flat(composed("ablation=a8_fine_state")), flat(best)) == {
-        "trainer.final_policy"
-    }
+    assert changed(flat(composed("ablation=a8_fine_state")), flat(best)) == {"trainer.final_policy"}
 
 
 def test_no_ablation_by_default_and_metadata_is_typed() -> None:

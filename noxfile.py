@@ -96,6 +96,8 @@ REPRODUCE = [
         "omniexp.run",
         ["ablation=a9_best", "seed=0", "env.obstacles.layout_seed=range(100,110)"],
     ),
+    # experiment=best on the Table 6 targets, one seed per target as the paper has
+    ("table6_best", "omniexp.run", ["ablation=a9_best", "env.target.2=range(30,301,30)", "seed=0"]),
     (
         "floor",
         "omniexp.floor",

@@ -13,15 +13,17 @@ shapes, gamma, tau, target interval, Adam betas / eps) must agree.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from omniexp.agents.ddpg import DDPG, NETWORKS
-from omniexp.agents.manual import AdamStorage, ManualStorage, adam_denominator
-from omniexp.agents.replay import Batch
-from omniexp.population.stacked import StackedMLP
+from omniexp.agents.manual import AdamStorage, ManualStorage, scalar
+from omniexp.agents.replay import Batch, ReplayBuffer
+from omniexp.population.stacked import StackedMLP, agent_buffer, padded
 
 STAT_KEYS = ("critic_loss", "q_mean", "actor_loss")
 
@@ -67,25 +69,64 @@ def check_compatible(agents: Sequence[DDPG]) -> None:
                 raise ValueError(f"population: members differ in the {net} activations")
 
 
+@dataclass
+class _Inputs:
+    """The population update's preallocated inputs at one batch size B: every member's sampled
+    replay rows ``rows`` (K, B, W) (numpy, and ``rows_t``, the same memory as a tensor), the
+    contiguous copies the networks read (``obs``, ``next_obs``; the critic's input for the
+    critic loss ``x``, for the actor loss ``xa``, for the target ``xt``), ``discount``
+    gamma (1 - terminated) (numpy ``discount_np``), the target ``y``, TD error ``diff`` and its
+    square ``sq``, the constant dL/dQ of the actor loss ``neg_inv_b`` (-1/B), ``grad_action``
+    (the view of the critic's input gradient that is dL/d(action)) and the per-member sums of
+    the statistics ``sums`` (3, K) (numpy ``sums_np``)."""
+
+    rows: np.ndarray
+    rows_t: Tensor
+    obs: Tensor
+    next_obs: Tensor
+    x: Tensor
+    xa: Tensor
+    xt: Tensor
+    rewards: Tensor
+    terminated_np: np.ndarray
+    discount_np: np.ndarray
+    discount: Tensor
+    y: Tensor
+    diff: Tensor
+    sq: Tensor
+    neg_inv_b: Tensor
+    grad_action: Tensor
+    two_over_b: Tensor
+    sums: Tensor
+    sums_np: np.ndarray
+    count: np.float32
+
+
 class PopulationDDPG:
-    """``agents`` (K DDPG, manual backend) trained together; ``update`` takes K batches."""
+    """``agents`` (K DDPG, manual backend) trained together; ``update`` takes K batches.
+
+    Storage: each (K, P) tensor's rows are padded to a multiple of 64 bytes and never adjacent
+    (:func:`~omniexp.population.stacked.padded`): every member's vector starts aligned, as a
+    single run's, and torch's elementwise loops (Adam, soft update) run row by row, each
+    member's elements where a single run's would be.
+    """
 
     def __init__(self, agents: Sequence[DDPG]) -> None:
         check_compatible(agents)
         self.agents = list(agents)
         k = len(self.agents)
         first = self.agents[0]
-        self.data = {n: torch.zeros(k, first.flat(n).data.numel()) for n in NETWORKS}
-        self.grad = {n: torch.zeros_like(self.data[n]) for n in NETWORKS}
+        self.data = {n: padded(k, first.flat(n).data.numel()).zero_() for n in NETWORKS}
+        self.grad = {n: padded(k, first.flat(n).data.numel()).zero_() for n in NETWORKS}
         self.adam = {
             n: AdamStorage(
-                torch.zeros_like(self.data[n]),
-                torch.zeros_like(self.data[n]),
-                torch.zeros(k, len(first.flat(n).params)),
+                padded(k, self.data[n].shape[1]).zero_(),
+                padded(k, self.data[n].shape[1]).zero_(),
+                padded(k, len(first.flat(n).params)).zero_(),
             )
             for n in ("actor", "critic")
         }
-        self._denom = {n: torch.empty_like(s.exp_avg_sq) for n, s in self.adam.items()}
+        self._denom = {n: padded(*s.exp_avg_sq.shape) for n, s in self.adam.items()}
         for i, agent in enumerate(self.agents):
             agent.use_storage(
                 ManualStorage(
@@ -98,97 +139,230 @@ class PopulationDDPG:
             )
         self.actor = StackedMLP(self.data["actor"], self.grad["actor"], first._k_actor)
         self.actor_target = StackedMLP(
-            self.data["actor_target"], self.grad["actor_target"], first._k_actor_target
+            self.data["actor_target"],
+            self.grad["actor_target"],
+            first._k_actor_target,
+            share=self.actor,
         )
         self.critic = StackedMLP(self.data["critic"], self.grad["critic"], first._k_critics[0])
         self.critic_target = StackedMLP(
-            self.data["critic_target"], self.grad["critic_target"], first._k_critic_targets[0]
+            self.data["critic_target"],
+            self.grad["critic_target"],
+            first._k_critic_targets[0],
+            share=self.critic,
         )
         self.act_dim = int(first._k_actor.layers[-1].weight.shape[0])
+        self.obs_dim = int(first._k_actor.layers[0].weight.shape[1])
+        # one replay row: [obs, action, reward, next_obs, terminated] (ReplayBuffer.rows)
+        o, a = self.obs_dim, self.act_dim
+        self.row_fields = [slice(0, o), slice(o, o + a), slice(o + a, o + a + 1)]
+        self.row_fields += [slice(o + a + 1, 2 * o + a + 1), slice(2 * o + a + 1, 2 * o + a + 2)]
         self.gamma, self.tau = first.gamma, first.tau
         self.target_update_interval = first.target_update_interval
+        self.grad_clip = first.grad_clip
         self.updates = first.updates
         self.steps = first._adam["critic"].steps
+        self._groups = {
+            n: [getattr(a, f"{n}_opt").param_groups[0] for a in self.agents]
+            for n in ("actor", "critic")
+        }
+        self._lr_cache: dict[str, tuple[list[float], list[tuple[int, int, float]]]] = {}
+        self._one = scalar(1.0)
+        self._consts: dict[float, Tensor] = {}
+        self._bias_correction2_sqrt = scalar(1.0)
+        self._inputs: dict[int, _Inputs] = {}
 
     def __len__(self) -> int:
         return len(self.agents)
 
+    def _const(self, value: float) -> Tensor:
+        c = self._consts.get(value)
+        if c is None:
+            c = self._consts[value] = scalar(value)
+        return c
+
+    def _buffers(self, batch: int) -> _Inputs:
+        """The preallocated inputs for batch size ``batch`` (made at first use)."""
+        buf = self._inputs.get(batch)
+        if buf is not None:
+            return buf
+        k, o, a = len(self.agents), self.obs_dim, self.act_dim
+        f = self.row_fields
+        with torch.inference_mode(False):
+            rows_t = torch.zeros(k, batch, f[-1].stop)
+            rows = rows_t.numpy()
+            discount_np = np.zeros((k, batch, 1), dtype=np.float32)
+            sums = torch.zeros(3, k)
+            neg_inv_b = agent_buffer(k, batch, 1).fill_(-1.0 / batch)
+            # inputs in the layouts the networks' products were probed with
+            buf = self._inputs[batch] = _Inputs(
+                rows=rows,
+                rows_t=rows_t,
+                obs=agent_buffer(k, batch, o),
+                next_obs=agent_buffer(k, batch, o),
+                x=agent_buffer(k, batch, o + a),
+                xa=agent_buffer(k, batch, o + a),
+                xt=agent_buffer(k, batch, o + a),
+                rewards=rows_t[:, :, f[2]],
+                terminated_np=rows[:, :, f[4]],
+                discount_np=discount_np,
+                discount=torch.from_numpy(discount_np),
+                y=agent_buffer(k, batch, 1),
+                diff=agent_buffer(k, batch, 1),
+                sq=agent_buffer(k, batch, 1),
+                neg_inv_b=neg_inv_b,
+                grad_action=self.critic.workspace(batch).gin[:, :, o:],
+                two_over_b=scalar(2.0 / batch),
+                sums=sums,
+                sums_np=sums.numpy(),
+                count=np.float32(batch),
+            )
+        for t in (buf.obs, buf.next_obs):
+            assert t.stride() == self.actor.workspace(batch).inp.stride()
+        for t in (buf.x, buf.xa, buf.xt):
+            assert t.stride() == self.critic.workspace(batch).inp.stride()
+        return buf
+
+    # -- inputs --------------------------------------------------------------------------------
+
+    def sample(
+        self, buffers: Sequence[ReplayBuffer | None], rngs: Sequence[Any], batch: int
+    ) -> None:
+        """Draw each member's minibatch into the update's rows, exactly as
+        ``ReplayBuffer.sample(batch, rng)`` draws it (the same ``rng.integers`` call, the same
+        rows). A ``None`` buffer (a failed member) gets a copy of another member's rows."""
+        rows = self._buffers(batch).rows
+        spare = None
+        for i, (b, rng) in enumerate(zip(buffers, rngs, strict=True)):
+            if b is None:
+                continue
+            idx = rng.integers(0, b.size, size=batch)
+            b.rows.take(idx, 0, out=rows[i], mode="clip")  # indices are in range: = rows[idx]
+            spare = i
+        if spare is None:
+            raise ValueError("population: no member to sample for")
+        for i, b in enumerate(buffers):
+            if b is None:
+                rows[i] = rows[spare]
+
+    def _load(self, batches: Sequence[Batch]) -> int:
+        """Copy ``batches`` (one per member) into the update's rows; returns B."""
+        if len(batches) != len(self.agents):
+            raise ValueError(f"population: {len(batches)} batches for {len(self.agents)} agents")
+        size = batches[0].obs.shape[0]
+        rows = self._buffers(size).rows
+        f = self.row_fields
+        for i, b in enumerate(batches):
+            rows[i, :, f[0]] = b.obs
+            rows[i, :, f[1]] = b.actions
+            rows[i, :, f[2]] = b.rewards[:, None]
+            rows[i, :, f[3]] = b.next_obs
+            rows[i, :, f[4]] = b.terminated[:, None]
+        return size
+
+    # -- passes --------------------------------------------------------------------------------
+
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Greedy actions (K, act_dim) float32 for observations (K, obs_dim)."""
-        x = torch.as_tensor(obs, dtype=torch.float32)[:, None, :]
-        return self.actor.predict(x)[:, 0, :].numpy()
-
-    def _adam_step(self, name: str) -> None:
-        """Adam (torch's single-tensor arithmetic) on every member's row; members with equal
-        learning rates are stepped together."""
-        s, data, grad = self.adam[name], self.data[name], self.grad[name]
-        group = getattr(self.agents[0], f"{name}_opt").param_groups[0]
-        beta1, beta2 = group["betas"]
-        eps = group["eps"]
-        s.steps.add_(1.0)
-        s.exp_avg.lerp_(grad, 1 - beta1)
-        s.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-        steps = self.steps + 1
-        bias_correction1 = 1 - beta1**steps
-        bias_correction2 = 1 - beta2**steps
-        denom = adam_denominator(s.exp_avg_sq, bias_correction2, eps, self._denom[name])
-        lrs = [getattr(a, f"{name}_opt").param_groups[0]["lr"] for a in self.agents]
-        for start, stop, lr in _lr_runs(lrs):
-            data[start:stop].addcdiv_(
-                s.exp_avg[start:stop], denom[start:stop], value=-(lr / bias_correction1)
-            )
-        for agent in self.agents:
-            agent._adam[name].steps = steps
-
-    @staticmethod
-    def _stack(batches: Sequence[Batch]) -> dict[str, Tensor]:
-        def cat(key: str) -> Tensor:
-            return torch.from_numpy(np.stack([getattr(b, key) for b in batches]))
-
-        return {
-            "obs": cat("obs"),
-            "actions": cat("actions"),
-            "rewards": cat("rewards")[:, :, None],
-            "next_obs": cat("next_obs"),
-            "terminated": cat("terminated")[:, :, None],
-        }
+        inp = self.actor.workspace(1).inp
+        with torch.inference_mode():
+            np.copyto(inp.numpy()[:, 0, :], obs, casting="same_kind")
+            return self.actor.forward(inp).numpy()[:, 0, :].copy()
 
     def target(self, batches: Sequence[Batch]) -> Tensor:
         """Critic regression targets y (K, B, 1)."""
-        return self._q_target(self._stack(batches))
+        buf = self._buffers(self._load(batches))
+        with torch.inference_mode():
+            self._prepare(buf)
+            y = self._q_target(buf)
+        return y.clone()
 
-    def _q_target(self, t: dict[str, Tensor]) -> Tensor:
-        mu = self.actor_target.predict(t["next_obs"])
-        next_q = self.critic_target.predict(torch.cat([t["next_obs"], mu], dim=-1))
-        return t["rewards"] + self.gamma * (1.0 - t["terminated"]) * next_q
+    def _prepare(self, buf: _Inputs) -> None:
+        f = self.row_fields
+        rows_t = buf.rows_t
+        buf.obs.copy_(rows_t[:, :, f[0]])
+        buf.next_obs.copy_(rows_t[:, :, f[3]])
+        buf.x.copy_(rows_t[:, :, f[0].start : f[1].stop])
+        # gamma (1 - terminated) as the single run computes it (float32 numpy)
+        np.subtract(np.float32(1.0), buf.terminated_np, out=buf.discount_np)
+        np.multiply(buf.discount_np, np.float32(self.gamma), out=buf.discount_np)
+
+    def _q_target(self, buf: _Inputs) -> Tensor:
+        mu = self.actor_target.forward(buf.next_obs)
+        torch.cat((buf.next_obs, mu), 2, out=buf.xt)
+        next_q = self.critic_target.forward(buf.xt)
+        return torch.mul(buf.discount, next_q, out=buf.y).add_(buf.rewards)
+
+    def _adam_step(self, name: str) -> None:
+        """Adam (torch's single-tensor arithmetic, as FlatAdam) on every member's row; members
+        with equal learning rates are stepped together."""
+        s, data, grad = self.adam[name], self.data[name], self.grad[name]
+        groups = self._groups[name]
+        group = groups[0]
+        beta1, beta2 = group["betas"]
+        eps = group["eps"]
+        s.steps.add_(self._one)
+        s.exp_avg.lerp_(grad, 1 - beta1)
+        s.exp_avg_sq.mul_(self._const(beta2)).addcmul_(grad, grad, value=1 - beta2)
+        steps = self.steps + 1
+        bias_correction1 = 1 - beta1**steps
+        bias_correction2 = 1 - beta2**steps
+        denom = torch.sqrt(s.exp_avg_sq, out=self._denom[name])
+        denom.div_(self._bias_correction2_sqrt.fill_(bias_correction2**0.5))
+        denom.add_(self._const(eps))
+        lrs = [g["lr"] for g in groups]
+        cached = self._lr_cache.get(name)
+        if cached is None or cached[0] != lrs:
+            cached = self._lr_cache[name] = (lrs, _lr_runs(lrs))
+        runs = cached[1]
+        if len(runs) == 1:
+            data.addcdiv_(s.exp_avg, denom, value=-(runs[0][2] / bias_correction1))
+        else:
+            for start, stop, lr in runs:
+                data[start:stop].addcdiv_(
+                    s.exp_avg[start:stop], denom[start:stop], value=-(lr / bias_correction1)
+                )
+        for agent in self.agents:
+            agent._adam[name].steps = steps
 
     def update(self, batches: Sequence[Batch]) -> list[dict[str, float]]:
         """One update of every member on its own batch; per-member statistics (not checked for
         finiteness: a member whose numbers blow up does not affect the others)."""
-        if len(batches) != len(self.agents):
-            raise ValueError(f"population: {len(batches)} batches for {len(self.agents)} agents")
-        t = self._stack(batches)
-        y = self._q_target(t)
-        q, cache = self.critic.forward(torch.cat([t["obs"], t["actions"]], dim=-1))
-        diff = q - y
-        critic_loss = (diff**2).mean(dim=(1, 2))
-        self.critic.backward(cache, diff * (2.0 / q.shape[1]))
-        for agent in self.agents:
-            agent._clip(agent.critic.parameters())
+        return self.update_sampled(self._load(batches))
+
+    def update_sampled(self, batch: int) -> list[dict[str, float]]:
+        """:meth:`update` on the rows drawn by :meth:`sample` (batch size ``batch``)."""
+        buf = self._buffers(batch)
+        with torch.inference_mode():
+            self._update(buf)
+        s = buf.sums_np / buf.count  # float32 sum / count, as the single run's means
+        s[2] = -s[2]
+        return [dict(zip(STAT_KEYS, row, strict=True)) for row in s.T.tolist()]
+
+    def _update(self, buf: _Inputs) -> None:
+        self._prepare(buf)
+        y = self._q_target(buf)
+        critic = self.critic
+        q = critic.forward(buf.x)
+        diff = torch.sub(q, y, out=buf.diff)
+        torch.sum(torch.pow(diff, 2, out=buf.sq), (1, 2), out=buf.sums[0])
+        torch.sum(q, (1, 2), out=buf.sums[1])
+        # d mean((q - y)^2) / dq = 2 (q - y) / B, as the single run
+        critic.backward(torch.mul(diff, buf.two_over_b, out=critic.workspace(q.shape[1]).d[-1]))
+        if self.grad_clip:
+            for agent in self.agents:
+                agent._clip(agent.critic.parameters())
         self._adam_step("critic")
-        stats = [critic_loss, q.mean(dim=(1, 2))]
         self.updates += 1
-        obs = t["obs"]
-        action, actor_cache = self.actor.forward(obs)
-        q_pi, critic_cache = self.critic.forward(torch.cat([obs, action], dim=-1))
-        stats.append(-q_pi.mean(dim=(1, 2)))
-        grad_x = self.critic.backward(
-            critic_cache, torch.full_like(q_pi, -1.0 / q_pi.shape[1]), params=False, inputs=True
-        )
-        assert grad_x is not None
-        self.actor.backward(actor_cache, grad_x[:, :, obs.shape[2] :])
-        for agent in self.agents:
-            agent._clip(agent.actor.parameters())
+        obs = buf.obs
+        action = self.actor.forward(obs)
+        q_pi = critic.forward(torch.cat((obs, action), 2, out=buf.xa))
+        torch.sum(q_pi, (1, 2), out=buf.sums[2])
+        critic.backward(buf.neg_inv_b, params=False, inputs=True)
+        self.actor.backward(buf.grad_action)
+        if self.grad_clip:
+            for agent in self.agents:
+                agent._clip(agent.actor.parameters())
         self._adam_step("actor")
         self.steps += 1
         if self.updates % self.target_update_interval == 0:
@@ -196,5 +370,3 @@ class PopulationDDPG:
             self.data["actor_target"].lerp_(self.data["actor"], self.tau)
         for agent in self.agents:
             agent.updates = self.updates
-        rows = torch.stack(stats, dim=1).tolist()
-        return [dict(zip(STAT_KEYS, row, strict=True)) for row in rows]

@@ -68,30 +68,40 @@ class PopulationTrainer:
             m.fail(exc)
             return None
 
-    def _actions(self) -> list[np.ndarray]:
-        trainers = [m.trainer for m in self.members]
+    def _actions(self, active: list[tuple[int, Member]]) -> np.ndarray:
+        """Every member's action (K, act_dim) float32, computed as ``Trainer._select_action``
+        computes it (the same RNG draws; greedy + noise, clipped, in float64, then float32:
+        elementwise, so all members at once give the same numbers); an inactive member's is
+        zero (its weights may be NaN: it stays still, it no longer counts)."""
         act_dim = self.learner.act_dim
+        out = np.zeros((len(self.members), act_dim), dtype=np.float32)
         if self.step < self.s.learning_starts:
-            return [t.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32) for t in trainers]
-        greedy = self.learner.act(np.stack([t.obs for t in trainers]))
-        out = []
-        for i, m in enumerate(self.members):
-            if not m.active:  # its weights may be NaN: keep it still, it no longer counts
-                out.append(np.zeros(act_dim, dtype=np.float32))
-                continue
-            noisy = greedy[i] + m.trainer.noise.sample(m.trainer.rng)
-            out.append(np.clip(noisy, -1.0, 1.0).astype(np.float32))
+            for i, m in active:
+                out[i] = m.trainer.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+            return out
+        greedy = self.learner.act(np.stack([m.trainer.obs for m in self.members]))
+        noise = np.zeros((len(self.members), act_dim))
+        for i, m in active:
+            noise[i] = m.trainer.noise.sample(m.trainer.rng)
+        noisy = np.clip(greedy + noise, -1.0, 1.0).astype(np.float32)
+        rows = [i for i, _ in active]
+        out[rows] = noisy[rows]
         return out
 
-    def _learn(self) -> None:
-        """``updates_per_step`` batched updates; a failed member's row learns on an active
-        member's batch (its numbers are no longer used)."""
-        active = self._active()
+    def _learn(self, active: list[tuple[int, Member]]) -> None:
+        """``updates_per_step`` batched updates on every active member's own minibatch; a
+        failed member's row learns on an active member's rows (its numbers are no longer
+        used)."""
+        is_active = {i for i, _ in active}
+        buffers = [m.trainer.buffer if i in is_active else None for i, m in enumerate(self.members)]
+        rngs = [m.trainer.rng for m in self.members]
+        batch = self.s.batch_size
         for _ in range(self.s.updates_per_step):
-            own = {i: m.trainer.buffer.sample(self.s.batch_size, m.trainer.rng) for i, m in active}
-            spare = own[active[0][0]]
-            stats = self.learner.update([own.get(i, spare) for i in range(len(self.members))])
+            self.learner.sample(buffers, rngs, batch)
+            stats = self.learner.update_sampled(batch)
             for i, m in active:
+                if not m.active:  # failed at an earlier update of this step
+                    continue
                 st = stats[i]
                 if all(math.isfinite(v) for v in st.values()):
                     m.trainer.learner_stats = st
@@ -103,6 +113,7 @@ class PopulationTrainer:
                         "agent.critic_lr / agent.actor_lr or set agent.grad_clip)"
                     )
                 )
+                buffers[i] = None
 
     def train(self) -> list[dict[str, Any] | None]:
         """Run until ``total_steps`` (continuing if called again after raising it); returns
@@ -117,10 +128,13 @@ class PopulationTrainer:
         start = time.perf_counter() - self.members[0].trainer.wall_time
         steps_at_log, time_at_log = self.step, start
         s = self.s
-        while self.step < s.total_steps and self._active():
-            actions = self._actions()
+        while self.step < s.total_steps:
+            active = self._active()
+            if not active:
+                break
+            actions = self._actions(active)
             ends: dict[int, dict[str, Any]] = {}
-            for i, m in self._active():
+            for i, m in active:
                 t = m.trainer
                 step = self._guard(m, t.env.step, actions[i])
                 if step is None:
@@ -142,7 +156,7 @@ class PopulationTrainer:
                 and self.step > s.learning_starts
                 and len(active[0][1].trainer.buffer) >= s.batch_size
             ):
-                self._learn()
+                self._learn(active)
             for i, m in self._active():
                 if i in ends:
                     self._guard(m, m.trainer._end_episode, m.logger, ends[i])

@@ -17,6 +17,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from test_speed_equivalence import make_batch, tensors
 
 from omniexp.agents.ddpg import DDPG
+from omniexp.agents.replay import ReplayBuffer
 from omniexp.population.launcher import check_settings, plan, population_key
 from omniexp.population.learner import PopulationDDPG, _lr_runs
 from omniexp.population.member import build_member
@@ -57,6 +58,58 @@ def test_stacked_learner_matches_single_agents_bit_for_bit() -> None:
         greedy, np.stack([a.act(o) for a, o in zip(singles, obs, strict=True)])
     )
     assert not torch.equal(members[0].actor.net[0].weight, members[1].actor.net[0].weight)
+
+
+@pytest.mark.parametrize("size", [1, 12])
+def test_stacked_learner_is_exact_for_other_population_sizes(size: int) -> None:
+    """Updates, targets and greedy actions of populations of 1 and 12 members (act at B = 1
+    mixes batched, split and looped products)."""
+
+    def agent(k: int) -> DDPG:
+        torch.manual_seed(100 + k)
+        return DDPG(3, 3)
+
+    singles = [agent(k) for k in range(size)]
+    population = PopulationDDPG([agent(k) for k in range(size)])
+    rngs = [np.random.default_rng(k) for k in range(size)]
+    for _ in range(3):
+        batches = [make_batch(r) for r in rngs]
+        y = population.target(batches)
+        for k, (a, b) in enumerate(zip(singles, batches, strict=True)):
+            assert torch.equal(y[k], a.target(b))
+        assert population.update(batches) == [
+            a.update(b) for a, b in zip(singles, batches, strict=True)
+        ]
+        obs = rngs[0].uniform(0, 10, (size, 3)).astype(np.float32)
+        np.testing.assert_array_equal(
+            population.act(obs), np.stack([a.act(o) for a, o in zip(singles, obs, strict=True)])
+        )
+    for single, member in zip(singles, population.agents, strict=True):
+        a, b = tensors(single), tensors(member)
+        assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_population_samples_what_the_replay_buffer_samples() -> None:
+    population = PopulationDDPG([DDPG(3, 3) for _ in range(3)])
+    buffers = []
+    for k in range(3):
+        buf = ReplayBuffer(50, 3, 3)
+        batch = make_batch(np.random.default_rng(k), size=40 + k)
+        for i in range(40 + k):
+            buf.add(batch.obs[i], batch.actions[i], batch.rewards[i], batch.next_obs[i], True)
+        buffers.append(buf)
+    rngs = [np.random.default_rng(10 + k) for k in range(3)]
+    expected = [b.sample(16, np.random.default_rng(10 + k)) for k, b in enumerate(buffers)]
+    population.sample([buffers[0], None, buffers[2]], rngs, 16)
+    rows = population._buffers(16).rows
+    for k in (0, 2):
+        e = expected[k]
+        want = np.concatenate(
+            [e.obs, e.actions, e.rewards[:, None], e.next_obs, e.terminated[:, None]], axis=1
+        )
+        np.testing.assert_array_equal(rows[k], want)
+    np.testing.assert_array_equal(rows[1], rows[2])  # a failed member learns on another's rows
+    assert rngs[1].integers(1000) == np.random.default_rng(11).integers(1000)  # not drawn from
 
 
 def test_population_refuses_incompatible_agents() -> None:

@@ -60,14 +60,18 @@ def test_stacked_learner_matches_single_agents_bit_for_bit() -> None:
     assert not torch.equal(members[0].actor.net[0].weight, members[1].actor.net[0].weight)
 
 
-@pytest.mark.parametrize("size", [1, 12])
-def test_stacked_learner_is_exact_for_other_population_sizes(size: int) -> None:
-    """Updates, targets and greedy actions of populations of 1 and 12 members (act at B = 1
-    mixes batched, split and looped products)."""
+@pytest.mark.parametrize(
+    ("size", "activation"), [(1, "tanh"), (12, "tanh"), (5, "relu"), (5, "elu"), (5, "silu")]
+)
+def test_stacked_learner_is_exact_for_other_sizes_and_activations(
+    size: int, activation: str
+) -> None:
+    """Updates, targets and greedy actions of populations of 1 to 12 members (act at B = 1
+    mixes batched, split and looped products), with in-place and out-of-place activations."""
 
     def agent(k: int) -> DDPG:
         torch.manual_seed(100 + k)
-        return DDPG(3, 3)
+        return DDPG(3, 3, activation=activation)
 
     singles = [agent(k) for k in range(size)]
     population = PopulationDDPG([agent(k) for k in range(size)])

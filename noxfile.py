@@ -104,9 +104,10 @@ REPRODUCE = [
         ["env.obstacles.layout_seed=0,100,101,102,103,104,105,106,107,108,109"],
     ),
     ("floor_table6", "omniexp.floor", ["env.target.2=range(30,301,30)"]),
-    # the ablation table: conf/ablation/ a0_paper ... a8_fine_state on 5 seeds, next to the
-    # 10 seeds of a9_best ("best" above, same folder), reported with --format ablation
-    ("ablation", "omniexp.run", ["ablation=glob(a*,exclude=a9*)", "seed=range(0,5)"]),
+    # the ablation table: conf/ablation/ a0_paper ... a8_fine_state on seeds 2-4 (the three
+    # of the planned 0-4 that fit in the session; docs/results.md), next to the 10 seeds of
+    # a9_best ("best" above, same folder), reported with --format ablation
+    ("ablation", "omniexp.run", ["ablation=glob(a*,exclude=a9*)", "seed=range(2,5)"]),
 ]
 #: Sweeps that share a folder with another one (name -> folder under multirun/reproduce).
 SWEEP_FOLDER = {"best": "ablation"}

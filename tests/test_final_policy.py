@@ -11,7 +11,7 @@ import pytest
 from test_trainer import compose_tiny, run_tiny
 
 from omniexp.build import ConfigError, make_trainer
-from omniexp.train.trainer import selection_score
+from omniexp.train.selection import selection_score
 
 
 def _evaluations(run_dir: Path) -> list[dict]:

@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.config import register_resolvers, validate
 from omniexp.report import bootstrap_ci, load_runs, main
-from omniexp.report.ablation import ablation_table, first_success_step
+from omniexp.report.ablation import ablation_table, best_evaluation_error, first_success_step
 
 #: The steps in order and what each one adds to the previous one (dotted key -> value).
 STEPS: list[tuple[str, dict[str, Any]]] = [
@@ -292,8 +292,9 @@ def test_cli_ablation_format(fake_ablation: Path, capsys: pytest.CaptureFixture[
     assert [r[0] for r in rows] == ["| 0", "| 2", "| 10"]
     assert rows[1][2] == "4 (1 failed)" and rows[2][2] == "3 (1 missing)"
     assert rows[0][4] == "–" and rows[1][4] == f"{np.mean([0.3, 0.6, 2.0]) - 7.0:+.4g}"
-    assert rows[1][6:8] == ["1/4", "3/4"]
-    assert rows[0][8] == "— (0/2)" and rows[1][8] == "250 (2/4)"
+    float(rows[1][6])  # the best evaluation on the way, a number
+    assert rows[1][7:9] == ["1/4", "3/4"]
+    assert rows[0][9] == "— (0/2)" and rows[1][9] == "250 (2/4)"
     assert "RuntimeError: boom" in printed and "Missing runs (1)" in printed
     out = fake_ablation / "report"
     csv = pd.read_csv(out / "ablation.csv")
@@ -339,3 +340,20 @@ def test_real_step_run_records_its_row(tmp_path: Path, capsys: pytest.CaptureFix
     assert saved.ablation.step == 1 and saved.ablation.name == "a1_normalize"
     assert main([str(run_dir), "--format", "ablation", "--no-plots"]) == 0
     assert "| 1 | state.normalize=true | 1 |" in capsys.readouterr().out
+
+
+def test_best_evaluation_error_is_the_selected_evaluations_position_error() -> None:
+    curve = pd.DataFrame(
+        {
+            "step": [10, 20, 30, 40],
+            "final_position_error": [3.0, 0.001, 0.02, 0.03],
+            "orientation_error_deg": [1.0, 0.0, 5.0, 0.1],
+            "collision": [0.0, 1.0, 0.0, 0.0],  # the closest one crashed: not eligible
+            "out_of_map": [0.0, 0.0, 0.0, 0.0],
+        }
+    )
+    # scores 3.01, inf, 0.07, 0.031 -> step 40
+    assert best_evaluation_error(curve) == pytest.approx(0.03)
+    crashed = curve.assign(collision=1.0)
+    assert math.isnan(best_evaluation_error(crashed))
+    assert math.isnan(best_evaluation_error(None))

@@ -21,6 +21,7 @@ import pandas as pd
 from omniexp.report.load import ReportError
 from omniexp.report.stats import summarize
 from omniexp.report.tables import fmt, markdown_table
+from omniexp.train.selection import selection_score
 
 STEP, NAME, CHANGE = "cfg.ablation.step", "cfg.ablation.name", "cfg.ablation.change"
 #: The override that selects a step (left out of the family label).
@@ -47,6 +48,7 @@ COLUMNS = (
     "collision_free",
     "seeds_ever_succeeded",
     "first_success_step_median",
+    "best_evaluation_error_mean",
     "first_success_wall_time_s_median",
     "wall_time_s_median",
 )
@@ -100,6 +102,25 @@ def first_success_step(curve: pd.DataFrame | None, d0: float) -> float:
     return float(curve.loc[hit, "step"].min()) if hit.any() else math.nan
 
 
+def best_evaluation_error(curve: pd.DataFrame | None) -> float:
+    """Final position error [m] of the run's best greedy evaluation on the way (the one
+    ``trainer.final_policy=best`` would report: :func:`selection_score`); NaN if none."""
+    if curve is None or "final_position_error" not in curve or curve.empty:
+        return math.nan
+    evals = pd.DataFrame(
+        {
+            "final_position_error": curve["final_position_error"].astype(float),
+            "orientation_error_deg": _floats(curve, "orientation_error_deg").fillna(0.0),
+            "collision": _flag(curve, "collision"),
+            "out_of_map": _flag(curve, "out_of_map"),
+        }
+    )
+    scores = evals.apply(selection_score, axis=1)
+    if not np.isfinite(scores).any():
+        return math.nan
+    return float(evals.loc[scores.idxmin(), "final_position_error"])
+
+
 def _floats(frame: pd.DataFrame, column: str) -> pd.Series:
     """``frame[column]`` as floats; NaN where the column is absent."""
     if column not in frame:
@@ -151,6 +172,9 @@ def ablation_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -
             index=ok.index,
             dtype=float,
         )
+        best = pd.Series(
+            [best_evaluation_error(c) for c in ok["curve"]], index=ok.index, dtype=float
+        )
         wall = _wall_times(ok)
         to_first = wall * first / _env_steps(ok)
         row: dict[str, object] = {
@@ -169,6 +193,7 @@ def ablation_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -
             "collision_free": _count(ok, "collision", False),
             "seeds_ever_succeeded": int(first.notna().sum()),
             "first_success_step_median": first.median(),
+            "best_evaluation_error_mean": best.mean(),
             "first_success_wall_time_s_median": to_first.median(),
             "wall_time_s_median": wall.median(),
         }
@@ -240,6 +265,9 @@ def ablation_markdown(table: pd.DataFrame) -> str:
                         ]
                     ].itertuples(index=False)
                 ],
+                "best evaluation on the way [m], mean": frame["best_evaluation_error_mean"].map(
+                    lambda v: "–" if not math.isfinite(v) else f"{v:.4g}"
+                ),
                 "success": [f"{r.success}/{r.n}" for r in frame.itertuples()],
                 "collision-free": [f"{r.collision_free}/{r.n}" for r in frame.itertuples()],
                 "env steps to first success, median (seeds)": [
@@ -268,6 +296,9 @@ def ablation_markdown(table: pd.DataFrame) -> str:
         "(evaluations.jsonl) with final position error <= d0, no collision and inside the map "
         "(the success rule); the median over the seeds that ever succeeded, (k/n) of them, "
         f"{NONE} if none; its wall time is estimated as wall time x step / env steps. Wall "
-        "time: metrics.json wall_time_s (with the population launcher, the population's)."
+        "time: metrics.json wall_time_s (with the population launcher, the population's). Best "
+        "evaluation on the way: the position error of each run's best greedy evaluation "
+        "(score: position error [m] + orientation error [deg] / 100, crashes excluded; what "
+        "trainer.final_policy=best reports), mean over seeds."
     )
     return "\n\n".join(parts)

@@ -22,6 +22,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.render import episode_figure
 from omniexp.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from omniexp.train.evaluate import EpisodeResult, run_episode
+from omniexp.train.selection import selection_score
 from omniexp.train.tblog import RunLogger
 
 CHECKPOINT_FORMAT = 2
@@ -61,14 +62,6 @@ FINAL_POLICIES = ("last", "best")
 
 #: metrics of the last policy that a ``final_policy=best`` run keeps as ``last_<key>``.
 LAST_KEYS = ("final_position_error", "orientation_error_deg", "success", "collision", "out_of_map")
-
-
-def selection_score(metrics: dict[str, Any]) -> float:
-    """Lower is better: position error [m] + orientation error [deg] / 100 (1 cm ~ 1 deg),
-    infinite for an episode that collides or leaves the map."""
-    if metrics["collision"] or metrics["out_of_map"]:
-        return math.inf
-    return float(metrics["final_position_error"]) + float(metrics["orientation_error_deg"]) / 100
 
 
 class Trainer:

@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from test_rewards_terminations import transition
 
 from omniexp.config import MAX_JOB_DIR_NAME, job_dir
 from omniexp.env import OmniPoseEnv
@@ -19,23 +20,14 @@ from omniexp.env.transition import Transition
 def _transition(
     prev_xy: tuple[float, float], xy: tuple[float, float], theta: float, prev_theta: float
 ) -> Transition:
-    target = np.array([0.0, 0.0, 0.0])
-    prev_pose = np.array([*prev_xy, prev_theta])
-    pose = np.array([*xy, theta])
-    return Transition(
-        prev_pose=prev_pose,
-        pose=pose,
-        target=target,
+    """A step toward the target (0, 0, 0) from ``prev_xy`` / ``prev_theta`` [m, rad]."""
+    return transition(
+        prev_pose=np.array([*prev_xy, prev_theta]),
+        pose=np.array([*xy, theta]),
+        target=np.array([0.0, 0.0, 0.0]),
         prev_distance=float(np.hypot(*prev_xy)),
         distance=float(np.hypot(*xy)),
         orientation_error=math.atan2(math.sin(-theta), math.cos(-theta)),
-        orientation_change=theta - prev_theta,
-        collided=False,
-        out_of_map=False,
-        in_region=False,
-        region_entered_before=False,
-        wheel_speeds=np.zeros(3),
-        step=1,
     )
 
 

@@ -13,10 +13,6 @@ from omniexp.env.rewards import RewardTerm
 from omniexp.env.transition import Transition
 
 
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
-
-
 class PoseProgress(RewardTerm):
     """``k_d (d_prev - d) + k_theta (|e_prev| - |e|)``: progress in position [m] and in
     wrapped orientation error e [rad] over one step (Ng et al. 1999 shaping, gamma = 1)."""
@@ -28,7 +24,7 @@ class PoseProgress(RewardTerm):
         self.k_d, self.k_theta = float(k_d), float(k_theta)
 
     def __call__(self, t: Transition) -> float:
-        prev_error = abs(_wrap(t.target[2] - t.prev_pose[2]))
+        prev_error = abs(t.prev_orientation_error)
         return self.k_d * (t.prev_distance - t.distance) + self.k_theta * (
             prev_error - abs(t.orientation_error)
         )
@@ -81,7 +77,7 @@ class LogPoseProgress(RewardTerm):
         self.eps_d, self.eps_theta = float(eps_d), math.radians(eps_theta_deg)
 
     def __call__(self, t: Transition) -> float:
-        prev_error = abs(_wrap(t.target[2] - t.prev_pose[2]))
+        prev_error = abs(t.prev_orientation_error)
         position = math.log((t.prev_distance + self.eps_d) / (t.distance + self.eps_d))
         orientation = math.log(
             (prev_error + self.eps_theta) / (abs(t.orientation_error) + self.eps_theta)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,3 +39,9 @@ class Transition:
     region_entered_before: bool
     wheel_speeds: np.ndarray
     step: int
+
+    @property
+    def prev_orientation_error(self) -> float:
+        """wrap(theta_target - theta_prev) before the step [rad], in [-pi, pi]."""
+        delta = float(self.target[2] - self.prev_pose[2])
+        return math.atan2(math.sin(delta), math.cos(delta))

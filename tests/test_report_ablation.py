@@ -45,6 +45,7 @@ STEPS: list[tuple[str, dict[str, Any]]] = [
         "a8_fine_state",
         {"state.fine_position_scale": 0.2, "state.fine_orientation_scale_deg": 10.0},
     ),
+    ("a9_select_best", {"trainer.final_policy": "best"}),
 ]
 #: The top-level part of the config each step may change (besides ``ablation``).
 TOUCHES = {
@@ -56,6 +57,7 @@ TOUCHES = {
     "a5_exploring_starts": ("env.",),
     "a6_td3": ("agent.",),
     "a7_log_progress": ("reward.",),
+    "a9_select_best": ("trainer.",),
     "a8_fine_state": ("state.",),
 }
 
@@ -90,7 +92,7 @@ def changed(a: dict[str, Any], b: dict[str, Any]) -> set[str]:
 
 def test_step_options_are_the_documented_ones() -> None:
     names = sorted(p.stem for p in (Path(CONF) / "ablation").glob("*.yaml"))
-    assert names == [name for name, _ in STEPS] + ["a9_best"]
+    assert names == sorted([name for name, _ in STEPS] + ["a10_best"])
 
 
 def test_steps_are_cumulative_one_change_each() -> None:
@@ -116,15 +118,18 @@ def test_a0_is_paper_proposed_on_the_common_budget() -> None:
     assert changed(a0, paper) == {"trainer.total_steps", "trainer.eval_interval"}
 
 
-def test_a9_is_experiment_best() -> None:
-    a9 = composed("ablation=a9_best")
-    assert (a9.ablation.step, a9.ablation.name) == (9, "a9_best")
+def test_a10_is_experiment_best() -> None:
+    a10 = composed("ablation=a10_best")
+    assert (a10.ablation.step, a10.ablation.name) == (10, "a10_best")
     best = composed("experiment=best")
     assert best.ablation is None
-    assert flat(a9) == flat(best)
-    validate(a9)
-    # the steps reach best but for the reporting rule: a9 trains exactly as a8
-    assert changed(flat(composed("ablation=a8_fine_state")), flat(best)) == {"trainer.final_policy"}
+    assert flat(a10) == flat(best)
+    validate(a10)
+    # the steps reach best but for the budget: a10 is a9 trained longer, evaluated more often
+    assert changed(flat(composed("ablation=a9_select_best")), flat(best)) == {
+        "trainer.total_steps",
+        "trainer.eval_interval",
+    }
 
 
 def test_no_ablation_by_default_and_metadata_is_typed() -> None:
@@ -137,9 +142,9 @@ def test_no_ablation_by_default_and_metadata_is_typed() -> None:
 
 
 def test_tiny_budget_of_a_step_with_experiment_smoke() -> None:
-    cfg = composed("ablation=a9_best", "experiment=smoke")
+    cfg = composed("ablation=a10_best", "experiment=smoke")
     assert cfg.trainer.total_steps == 300 and cfg.agent._target_.endswith("TD3")
-    assert cfg.ablation.step == 9
+    assert cfg.ablation.step == 10
 
 
 def test_sweep_glob_runs_every_step() -> None:
@@ -148,7 +153,7 @@ def test_sweep_glob_runs_every_step() -> None:
     parser = OverridesParser.create(config_loader=loader)
     overrides = parser.parse_overrides(["ablation=glob(a*)", "seed=range(0,2)"])
     jobs = [job for batch in BasicSweeper.split_arguments(overrides, None) for job in batch]
-    names = [name for name, _ in STEPS] + ["a9_best"]
+    names = sorted([name for name, _ in STEPS] + ["a10_best"])  # glob sorts: a10 < a2
     assert jobs == [[f"ablation={n}", f"seed={s}"] for n in names for s in (0, 1)]
 
 

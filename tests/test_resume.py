@@ -22,7 +22,7 @@ from tensorboard.backend.event_processing.event_file_loader import EventFileLoad
 
 from omniexp.config import register_resolvers
 from omniexp.run import train
-from omniexp.train.checkpoint import CheckpointError
+from omniexp.train.checkpoint import CheckpointError, load_checkpoint
 
 #: Long enough to kill mid-run; the ring buffer (700) wraps; checkpoints fall mid-episode;
 #: evaluations (with their large image events) fall between checkpoints.
@@ -188,6 +188,24 @@ def test_corrupt_checkpoint_one_line_error_and_run_dir_kept(
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith(f"error: checkpoint {ckpt}: unreadable")
     assert snapshot(run_dir) == before  # metrics, events, evaluations, the checkpoint itself
+
+
+class _RunsCode:
+    """Unpickling this calls ``Path.touch(target)``: what a crafted checkpoint could do."""
+
+    def __init__(self, target: Path) -> None:
+        self.target = target
+
+    def __reduce__(self) -> tuple[object, tuple[Path]]:
+        return (Path.touch, (self.target,))
+
+
+def test_a_checkpoint_that_would_run_code_is_refused(tmp_path: Path) -> None:
+    ckpt, target = tmp_path / "crafted.pt", tmp_path / "pwned"
+    torch.save({"format": 1, "payload": _RunsCode(target)}, ckpt)
+    with pytest.raises(CheckpointError, match=r"crafted\.pt: unreadable"):
+        load_checkpoint(ckpt)
+    assert not target.exists()
 
 
 def test_checkpoint_of_another_config_is_refused(reference: Path, tmp_path: Path) -> None:

@@ -7,7 +7,16 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+
+#: What a checkpoint holds besides tensors and plain containers: numpy arrays (replay buffer,
+#: paths, RNG states). Loading allows only these, so a crafted file cannot run code
+#: (``torch.load(weights_only=True)``).
+_NUMPY_CORE: Any = np._core if hasattr(np, "_core") else np.core  # numpy 1.x: np.core
+_NUMPY_GLOBALS = [_NUMPY_CORE.multiarray._reconstruct, np.ndarray, np.dtype] + [
+    getattr(np.dtypes, name) for name in dir(np.dtypes) if name.endswith("DType")
+]
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -42,7 +51,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        with torch.serialization.safe_globals(_NUMPY_GLOBALS):
+            state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError as exc:
         raise CheckpointError(f"checkpoint {path}: file not found") from exc
     except Exception as exc:  # torch raises many kinds on corrupt files

@@ -22,12 +22,9 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rewards import RewardTerm
 from omniexp.env.states import StateDefinition
 from omniexp.env.terminations import TerminationRule
+from omniexp.errors import ConfigError  # re-exported: ``from omniexp.build import ConfigError``
 from omniexp.sim.kinematics import Kinematics
 from omniexp.train.trainer import FINAL_POLICIES, Trainer, TrainerSettings
-
-
-class ConfigError(ValueError):
-    """A configuration value that is out of range, of the wrong type, or unknown."""
 
 
 def _instantiate(node: Any, key: str, kind: type) -> Any:

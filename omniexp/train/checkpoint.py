@@ -10,6 +10,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from omniexp.errors import CheckpointError  # re-exported from here, as before
+
 #: What a checkpoint holds besides tensors and plain containers: numpy arrays (replay buffer,
 #: paths, RNG states). Loading allows only these, so a crafted file cannot run code
 #: (``torch.load(weights_only=True)``).
@@ -20,10 +22,6 @@ _NUMPY_GLOBALS = [_NUMPY_CORE.multiarray._reconstruct, np.ndarray, np.dtype] + [
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint that cannot be read or does not fit the run."""
 
 
 def save_checkpoint(state: dict[str, Any], path: str | Path) -> None:

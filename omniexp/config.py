@@ -1,5 +1,9 @@
 """Config helpers: OmegaConf resolvers, schema registration, and the value checks
-:func:`validate` runs before any work starts."""
+:func:`validate` runs before any work starts.
+
+Torch-free (as are the modules it imports), so a bad config is reported without loading the
+training stack.
+"""
 
 from __future__ import annotations
 
@@ -13,9 +17,8 @@ from hydra.errors import MissingConfigException, OverrideParseException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
 
-from omniexp.agents.networks import ACTIVATIONS
-from omniexp.build import ConfigError
-from omniexp.schema import store_schemas
+from omniexp.errors import ConfigError
+from omniexp.schema import ACTIVATION_NAMES, store_schemas
 from omniexp.sim.kinematics import Variant
 
 #: metrics.json keys a run can return as its objective (``trainer.objective``).
@@ -94,7 +97,7 @@ def _one_of(*choices: str) -> tuple[Callable[[Any], bool], str]:
 
 
 _VARIANT = _one_of(*get_args(Variant))
-_ACTIVATION = _one_of(*ACTIVATIONS)
+_ACTIVATION = _one_of(*ACTIVATION_NAMES)
 _NOISE_KIND = _one_of("gaussian", "ou")
 _BACKEND = _one_of("manual", "autograd")
 _DECAY_UNIT = _one_of("episode", "step")

@@ -114,6 +114,12 @@ class TerminationConfig:
     rules: dict[str, Any] = field(default_factory=dict)
 
 
+#: The values ``network.activation`` accepts: the keys of
+#: :data:`omniexp.agents.networks.ACTIVATIONS`, here without importing torch (a test checks
+#: they agree).
+ACTIVATION_NAMES: tuple[str, ...] = ("tanh", "relu", "elu", "silu", "identity")
+
+
 @dataclass
 class NetworkConfig:
     """Hidden layer widths of actor and critic and their activation."""

@@ -16,6 +16,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import ConfigCompositionException
 from omegaconf import DictConfig, OmegaConf
 
+from omniexp.agents.networks import ACTIVATIONS
 from omniexp.build import (
     ConfigError,
     make_agent,
@@ -25,6 +26,7 @@ from omniexp.build import (
     make_settings,
 )
 from omniexp.config import error_line, job_dir, register_resolvers, validate
+from omniexp.schema import ACTIVATION_NAMES
 
 GROUPS = ["env", "state", "action", "reward", "termination", "network", "agent", "trainer"]
 
@@ -211,6 +213,11 @@ def test_validate_rejects_bad_td3_values() -> None:
     ]:
         with pytest.raises(ConfigError, match=f"^{key}: must be"):
             validate(composed("agent=td3", override))
+
+
+def test_validated_activations_are_the_networks_ones() -> None:
+    """validate() checks ``network.activation`` against a torch-free copy of the names."""
+    assert tuple(ACTIVATIONS) == ACTIVATION_NAMES
 
 
 def test_presets_set_the_paper_methods() -> None:

@@ -123,7 +123,7 @@ def read_config(run_dir: Path) -> dict[str, Any]:
     try:
         data = OmegaConf.to_container(cfg, resolve=True)
     except Exception:
-        from omniexp.config import register_resolvers  # imports torch: only when needed
+        from omniexp.config import register_resolvers  # imports Hydra: only when needed
 
         register_resolvers()
         try:

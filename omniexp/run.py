@@ -5,6 +5,9 @@ One run writes into Hydra's run directory (``HydraConfig.get().runtime.output_di
 events, ``checkpoints/last.pt``, ``evaluations.jsonl``, ``metrics.json`` (the final greedy
 evaluation) and ``status.json`` (ok / failed, error, wall time). The task returns
 ``metrics[trainer.objective]`` so Hydra's Optuna sweeper can minimise it.
+
+The training stack (torch, TensorBoard, matplotlib) is imported by :func:`train`, after
+:func:`~omniexp.config.validate` has passed: a bad config is reported at Hydra's start-up cost.
 """
 
 from __future__ import annotations
@@ -18,22 +21,21 @@ import sys
 import time
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import hydra
 import numpy as np
-import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import HydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, register_resolvers, validate
-from omniexp.env.omni_pose_env import OmniPoseEnv
-from omniexp.train.checkpoint import CheckpointError
-from omniexp.train.tblog import RunLogger
+from omniexp.errors import CheckpointError, ConfigError
+
+if TYPE_CHECKING:
+    from omniexp.env.omni_pose_env import OmniPoseEnv
 
 CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 #: Errors in what the user asked for, as opposed to bugs.
@@ -62,6 +64,8 @@ def code_version() -> str:
 
 def seed_everything(seed: int) -> None:
     """Seed python, numpy's legacy global RNG and torch (the trainer has its own Generator)."""
+    import torch
+
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
@@ -95,6 +99,11 @@ def layout_record(cfg: DictConfig, env: OmniPoseEnv) -> dict[str, Any]:
 
 def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """Build everything from ``cfg``, train, and write the run's files; returns metrics."""
+    import torch
+
+    from omniexp.build import make_trainer
+    from omniexp.train.tblog import RunLogger
+
     torch.set_num_threads(int(cfg.trainer.torch_threads))
     seed = int(cfg.seed)
     seed_everything(seed)

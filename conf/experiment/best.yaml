@@ -3,7 +3,8 @@
 # goal-relative normalised state with range sensing of the 2 nearest obstacles and fine
 # goal features, a minimum-time shaped reward with log-progress terms that ends on reaching
 # the pose (0.01 m, 0.5 deg),
-# exploring starts for training episodes, TD3, a longer horizon and faster target updates,
+# exploring starts for training episodes, TD3 (actor lr 3e-4), a longer horizon and faster
+# target updates,
 # 150k env steps with a greedy evaluation every 5k, reporting the best evaluated policy.
 # Network, batch, buffer and wheel limit are the paper's.
 #   python -m omniexp.run experiment=best
@@ -25,7 +26,7 @@ env:
 agent:
   gamma: 0.99
   tau: 0.005
-  actor_lr: 1.0e-3
+  actor_lr: 3.0e-4                # TD3 paper; 1e-3 learns faster but drifts off solutions
 trainer:
   total_steps: 150000             # layout 101 first reached the pose at 135k (docs/results.md)
   eval_interval: 5000

@@ -129,9 +129,9 @@ def test_a11_is_experiment_best() -> None:
     assert best.ablation is None
     assert flat(a11) == flat(best)
     validate(a11)
-    # the steps reach best but for one learning rate
-    assert changed(flat(composed("ablation=a10_budget")), flat(best)) == {"agent.actor_lr"}
-    assert best.agent.actor_lr == pytest.approx(3e-4)
+    # the steps reach best but for the replay buffer's size
+    assert changed(flat(composed("ablation=a10_budget")), flat(best)) == {"agent.buffer_size"}
+    assert best.agent.buffer_size == 100000
 
 
 def test_no_ablation_by_default_and_metadata_is_typed() -> None:

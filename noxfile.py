@@ -123,9 +123,9 @@ SWEEP_FOLDER = {"best": "ablation", "select_best": "ablation"}
 @nox.session(python=PYTHON)
 def reproduce(session: nox.Session) -> None:
     """docs/results.md at full budget: Tables 5 and 6, the best configuration on the paper's
-    layout and on 10 unseen layouts, the reference-controller floor, and their reports.
+    layout and on 20 unseen layouts, the reference-controller floor, and their reports.
 
-    Long (about an hour on 2 cores with the population launcher). ``nox -s reproduce --
+    Long (about three hours on 2 cores; DDPG sweeps train as populations). ``nox -s reproduce --
     table5 best`` runs only the named sweeps; finished jobs are skipped on a re-run.
     """
     install(session)

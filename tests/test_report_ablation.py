@@ -46,7 +46,6 @@ STEPS: list[tuple[str, dict[str, Any]]] = [
         {"state.fine_position_scale": 0.2, "state.fine_orientation_scale_deg": 10.0},
     ),
     ("a9_select_best", {"trainer.final_policy": "best"}),
-    ("a10_budget", {"trainer.total_steps": 150000, "trainer.eval_interval": 5000}),
 ]
 #: The top-level part of the config each step may change (besides ``ablation``).
 TOUCHES = {
@@ -59,7 +58,6 @@ TOUCHES = {
     "a6_td3": ("agent.",),
     "a7_log_progress": ("reward.",),
     "a9_select_best": ("trainer.",),
-    "a10_budget": ("trainer.",),
     "a8_fine_state": ("state.",),
 }
 
@@ -94,7 +92,7 @@ def changed(a: dict[str, Any], b: dict[str, Any]) -> set[str]:
 
 def test_step_options_are_the_documented_ones() -> None:
     names = sorted(p.stem for p in (Path(CONF) / "ablation").glob("*.yaml"))
-    assert names == sorted([name for name, _ in STEPS] + ["a11_best"])
+    assert names == sorted([name for name, _ in STEPS] + ["a10_best"])
 
 
 def test_steps_are_cumulative_one_change_each() -> None:
@@ -105,11 +103,9 @@ def test_steps_are_cumulative_one_change_each() -> None:
         assert (cfg.ablation.step, cfg.ablation.name) == (k, name)
         assert cfg.ablation.change
         values = flat(cfg)
-        so_far: dict[str, Any] = {}  # every change so far, this one included; later wins
-        for _, earlier in STEPS[: k + 1]:
-            so_far.update(earlier)
-        for key, value in so_far.items():
-            assert values[key] == pytest.approx(value), (name, key)
+        for _, earlier in STEPS[: k + 1]:  # every change so far, this one included
+            for key, value in earlier.items():
+                assert values[key] == pytest.approx(value), (name, key)
         assert {key for key in change if previous.get(key) != change[key]} == set(change), name
         diff = changed(previous, values)
         assert diff and all(key.startswith(TOUCHES[name]) for key in diff), (name, diff)
@@ -122,16 +118,18 @@ def test_a0_is_paper_proposed_on_the_common_budget() -> None:
     assert changed(a0, paper) == {"trainer.total_steps", "trainer.eval_interval"}
 
 
-def test_a11_is_experiment_best() -> None:
-    a11 = composed("ablation=a11_best")
-    assert (a11.ablation.step, a11.ablation.name) == (11, "a11_best")
+def test_a10_is_experiment_best() -> None:
+    a10 = composed("ablation=a10_best")
+    assert (a10.ablation.step, a10.ablation.name) == (10, "a10_best")
     best = composed("experiment=best")
     assert best.ablation is None
-    assert flat(a11) == flat(best)
-    validate(a11)
-    # the steps reach best but for the replay buffer's size
-    assert changed(flat(composed("ablation=a10_budget")), flat(best)) == {"agent.buffer_size"}
-    assert best.agent.buffer_size == 100000
+    assert flat(a10) == flat(best)
+    validate(a10)
+    # the steps reach best but for the budget: a10 is a9 trained longer, evaluated more often
+    assert changed(flat(composed("ablation=a9_select_best")), flat(best)) == {
+        "trainer.total_steps",
+        "trainer.eval_interval",
+    }
 
 
 def test_no_ablation_by_default_and_metadata_is_typed() -> None:
@@ -144,9 +142,9 @@ def test_no_ablation_by_default_and_metadata_is_typed() -> None:
 
 
 def test_tiny_budget_of_a_step_with_experiment_smoke() -> None:
-    cfg = composed("ablation=a11_best", "experiment=smoke")
+    cfg = composed("ablation=a10_best", "experiment=smoke")
     assert cfg.trainer.total_steps == 300 and cfg.agent._target_.endswith("TD3")
-    assert cfg.ablation.step == 11
+    assert cfg.ablation.step == 10
 
 
 def test_sweep_glob_runs_every_step() -> None:
@@ -155,7 +153,7 @@ def test_sweep_glob_runs_every_step() -> None:
     parser = OverridesParser.create(config_loader=loader)
     overrides = parser.parse_overrides(["ablation=glob(a*)", "seed=range(0,2)"])
     jobs = [job for batch in BasicSweeper.split_arguments(overrides, None) for job in batch]
-    names = sorted([name for name, _ in STEPS] + ["a11_best"])  # glob sorts: a10 < a11 < a2
+    names = sorted([name for name, _ in STEPS] + ["a10_best"])  # glob sorts: a10 < a2
     assert jobs == [[f"ablation={n}", f"seed={s}"] for n in names for s in (0, 1)]
 
 

@@ -3,10 +3,9 @@
 # goal-relative normalised state with range sensing of the 2 nearest obstacles and fine
 # goal features, a minimum-time shaped reward with log-progress terms that ends on reaching
 # the pose (0.01 m, 0.5 deg),
-# exploring starts for training episodes, TD3 with a 100k replay buffer, a longer horizon and
-# faster target updates,
+# exploring starts for training episodes, TD3, a longer horizon and faster target updates,
 # 150k env steps with a greedy evaluation every 5k, reporting the best evaluated policy.
-# Network, batch and wheel limit are the paper's.
+# Network, batch, buffer and wheel limit are the paper's.
 #   python -m omniexp.run experiment=best
 #   python -m omniexp.run -m experiment=best hydra/launcher=population seed=range(0,10)
 defaults:
@@ -27,7 +26,6 @@ agent:
   gamma: 0.99
   tau: 0.005
   actor_lr: 1.0e-3
-  buffer_size: 100000             # paper: 10k, ~20-40 episodes: good behaviour is forgotten
 trainer:
   total_steps: 150000             # layout 101 first reached the pose at 135k (docs/results.md)
   eval_interval: 5000

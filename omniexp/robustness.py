@@ -79,7 +79,8 @@ def robustness(run_dir: Path, starts: int, which: str, seed: int) -> dict[str, A
                 "start": [round(float(v), 4) for v in result.path[0]],
                 "final_position_error": m["final_position_error"],
                 "orientation_error_deg": m["orientation_error_deg"],
-                "pose_reached": bool(safe and m["terminated"]),
+                # the pose_reached termination rule ended it (not distance_increase etc.)
+                "pose_reached": bool(safe and "pose_reached" in m["termination"].split(",")),
                 "within_goal": bool(
                     safe
                     and m["final_position_error"] <= GOAL_POSITION

@@ -106,7 +106,7 @@ REPRODUCE = [
     (
         "floor",
         "omniexp.floor",
-        ["env.obstacles.layout_seed=0,100,101,102,103,104,105,106,107,108,109"],
+        ["env.obstacles.layout_seed=" + ",".join(str(n) for n in (0, *range(100, 120)))],
     ),
     ("floor_table6", "omniexp.floor", ["env.target.2=range(30,301,30)"]),
     # the ablation table: conf/ablation/ a0_paper ... a8_fine_state on seeds 2-4 (the three

@@ -28,14 +28,14 @@ from omegaconf import DictConfig, OmegaConf
 from omniexp.build import ConfigError, make_agent, make_env
 from omniexp.config import register_resolvers
 from omniexp.train.checkpoint import CheckpointError, load_checkpoint
-from omniexp.train.evaluate import run_episode
+from omniexp.train.evaluate import Policy, actor_policy, run_episode
 
 POLICIES = ("best", "last")
 #: "within goal": the precision targets of docs/results.md (m, deg).
 GOAL_POSITION, GOAL_ORIENTATION_DEG = 0.02, 1.0
 
 
-def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str) -> Any:
+def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str) -> Policy:
     """The run's actor as obs (obs_dim,) -> action (act_dim,) in [-1, 1]; ``best`` needs a
     ``trainer.final_policy=best`` checkpoint."""
     state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
@@ -50,12 +50,7 @@ def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, whic
                 "(the run used trainer.final_policy=last; pass --policy last)"
             )
         actor.load_state_dict(best["actor"])
-
-    def policy(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return actor(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
-
-    return policy
+    return actor_policy(actor)
 
 
 def robustness(run_dir: Path, starts: int, which: str, seed: int) -> dict[str, Any]:

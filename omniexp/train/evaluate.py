@@ -8,10 +8,21 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import torch
 
 from omniexp.env.omni_pose_env import OmniPoseEnv
 
 Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def actor_policy(actor: torch.nn.Module) -> Policy:
+    """The greedy policy of an actor network: obs (obs_dim,) -> action (act_dim,) in [-1, 1]."""
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return actor(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+
+    return policy
 
 
 @dataclass

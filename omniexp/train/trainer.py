@@ -21,7 +21,7 @@ from omniexp.agents.replay import ReplayBuffer
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.render import episode_figure
 from omniexp.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from omniexp.train.evaluate import EpisodeResult, run_episode
+from omniexp.train.evaluate import EpisodeResult, actor_policy, run_episode
 from omniexp.train.selection import selection_score
 from omniexp.train.tblog import RunLogger
 
@@ -386,13 +386,7 @@ class Trainer:
             return last
         actor = copy.deepcopy(self.agent.actor)
         actor.load_state_dict(self.best["actor"])
-
-        def policy(obs: np.ndarray) -> np.ndarray:
-            with torch.no_grad():
-                x = torch.as_tensor(obs, dtype=torch.float32)[None]
-                return actor(x)[0].numpy()
-
-        result = run_episode(self.eval_env, policy)
+        result = run_episode(self.eval_env, actor_policy(actor))
         metrics: dict[str, Any] = dict(result.metrics)
         metrics["q_start"] = last["q_start"]
         metrics["selected_step"] = int(self.best["step"])

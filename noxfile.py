@@ -88,20 +88,21 @@ REPRODUCE = [
         ["experiment=table5", "state.normalize=true", "reward.scale=0.01"],
     ),
     ("table6", "omniexp.run", ["experiment=table6", "seed=0"]),
-    # experiment=best as the last ablation row (ablation=a10_best is experiment=best plus the
-    # row's metadata): 10 seeds on layout 0, seed 0 on the 10 layouts 100-109 that informed
-    # its step budget, and on 10 layouts 110-119 that nothing was tuned on
-    ("best", "omniexp.run", ["ablation=a10_best", "seed=range(0,10)"]),
+    # experiment=best as its ablation row (ablation=a10_budget is experiment=best plus the
+    # row's metadata; tests/test_report_ablation.py checks it): 10 seeds on layout 0, seed 0
+    # on the 10 layouts 100-109 that informed its step budget, and on 10 layouts 110-119
+    # that nothing was tuned on
+    ("best", "omniexp.run", ["ablation=a10_budget", "seed=range(0,10)"]),
     (
         "best_layouts",
         "omniexp.run",
-        ["ablation=a10_best", "seed=0", "env.obstacles.layout_seed=range(100,120)"],
+        ["ablation=a10_budget", "seed=0", "env.obstacles.layout_seed=range(100,120)"],
     ),
     # experiment=best on the Table 6 targets, one seed per target as the paper has
     (
         "table6_best",
         "omniexp.run",
-        ["ablation=a10_best", "env.target.2=range(30,301,30)", "seed=0"],
+        ["ablation=a10_budget", "env.target.2=range(30,301,30)", "seed=0"],
     ),
     (
         "floor",
@@ -111,8 +112,8 @@ REPRODUCE = [
     ("floor_table6", "omniexp.floor", ["env.target.2=range(30,301,30)"]),
     # the ablation table: conf/ablation/ a0_paper ... a8_fine_state on seeds 2-4 (the three
     # of the planned 0-4 that fit in the session; docs/results.md), a9_select_best on seeds
-    # 0-9, next to the 10 seeds of a10_best ("best" above), reported with --format ablation
-    ("ablation", "omniexp.run", ["ablation=glob(a*,exclude=[a9*,a10*])", "seed=range(2,5)"]),
+    # 0-9, next to the 10 seeds of a10_budget ("best" above), reported with --format ablation
+    ("ablation", "omniexp.run", ["ablation=glob(a*,exclude=[a9*,a10*,a11*])", "seed=range(2,5)"]),
     ("select_best", "omniexp.run", ["ablation=a9_select_best", "seed=range(0,10)"]),
 ]
 #: Sweeps that share a folder with another one (name -> folder under multirun/reproduce).

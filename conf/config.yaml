@@ -11,7 +11,7 @@ defaults:
   - trainer: default
   - method: null               # paper_proposed | paper_previous: sets the four groups above
   - _self_
-  - ablation: null             # a0_paper ... a10_best: the ablation table's steps (conf/ablation/)
+  - ablation: null             # a0_paper ... a11_long_episodes: ablation steps (conf/ablation/)
   - experiment: null
   - hparams_search: null
 

@@ -46,6 +46,8 @@ STEPS: list[tuple[str, dict[str, Any]]] = [
         {"state.fine_position_scale": 0.2, "state.fine_orientation_scale_deg": 10.0},
     ),
     ("a9_select_best", {"trainer.final_policy": "best"}),
+    ("a10_budget", {"trainer.total_steps": 150000, "trainer.eval_interval": 5000}),
+    ("a11_long_episodes", {"env.max_episode_steps": 800}),
 ]
 #: The top-level part of the config each step may change (besides ``ablation``).
 TOUCHES = {
@@ -59,7 +61,11 @@ TOUCHES = {
     "a7_log_progress": ("reward.",),
     "a9_select_best": ("trainer.",),
     "a8_fine_state": ("state.",),
+    "a10_budget": ("trainer.",),
+    "a11_long_episodes": ("env.",),
 }
+#: The step that is exactly ``experiment=best`` (but for the ablation metadata).
+BEST_STEP = "a10_budget"
 
 
 def composed(*overrides: str) -> DictConfig:
@@ -92,7 +98,7 @@ def changed(a: dict[str, Any], b: dict[str, Any]) -> set[str]:
 
 def test_step_options_are_the_documented_ones() -> None:
     names = sorted(p.stem for p in (Path(CONF) / "ablation").glob("*.yaml"))
-    assert names == sorted([name for name, _ in STEPS] + ["a10_best"])
+    assert names == sorted(name for name, _ in STEPS)
 
 
 def test_steps_are_cumulative_one_change_each() -> None:
@@ -103,9 +109,11 @@ def test_steps_are_cumulative_one_change_each() -> None:
         assert (cfg.ablation.step, cfg.ablation.name) == (k, name)
         assert cfg.ablation.change
         values = flat(cfg)
-        for _, earlier in STEPS[: k + 1]:  # every change so far, this one included
-            for key, value in earlier.items():
-                assert values[key] == pytest.approx(value), (name, key)
+        so_far: dict[str, Any] = {}  # every change so far, this one included (later wins)
+        for _, earlier in STEPS[: k + 1]:
+            so_far.update(earlier)
+        for key, value in so_far.items():
+            assert values[key] == pytest.approx(value), (name, key)
         assert {key for key in change if previous.get(key) != change[key]} == set(change), name
         diff = changed(previous, values)
         assert diff and all(key.startswith(TOUCHES[name]) for key in diff), (name, diff)
@@ -118,18 +126,12 @@ def test_a0_is_paper_proposed_on_the_common_budget() -> None:
     assert changed(a0, paper) == {"trainer.total_steps", "trainer.eval_interval"}
 
 
-def test_a10_is_experiment_best() -> None:
-    a10 = composed("ablation=a10_best")
-    assert (a10.ablation.step, a10.ablation.name) == (10, "a10_best")
+def test_best_step_is_experiment_best() -> None:
+    step = composed(f"ablation={BEST_STEP}")
     best = composed("experiment=best")
     assert best.ablation is None
-    assert flat(a10) == flat(best)
-    validate(a10)
-    # the steps reach best but for the budget: a10 is a9 trained longer, evaluated more often
-    assert changed(flat(composed("ablation=a9_select_best")), flat(best)) == {
-        "trainer.total_steps",
-        "trainer.eval_interval",
-    }
+    assert flat(step) == flat(best)
+    validate(step)
 
 
 def test_no_ablation_by_default_and_metadata_is_typed() -> None:
@@ -142,9 +144,9 @@ def test_no_ablation_by_default_and_metadata_is_typed() -> None:
 
 
 def test_tiny_budget_of_a_step_with_experiment_smoke() -> None:
-    cfg = composed("ablation=a10_best", "experiment=smoke")
+    cfg = composed("ablation=a11_long_episodes", "experiment=smoke")
     assert cfg.trainer.total_steps == 300 and cfg.agent._target_.endswith("TD3")
-    assert cfg.ablation.step == 10
+    assert cfg.ablation.step == 11
 
 
 def test_sweep_glob_runs_every_step() -> None:
@@ -153,7 +155,7 @@ def test_sweep_glob_runs_every_step() -> None:
     parser = OverridesParser.create(config_loader=loader)
     overrides = parser.parse_overrides(["ablation=glob(a*)", "seed=range(0,2)"])
     jobs = [job for batch in BasicSweeper.split_arguments(overrides, None) for job in batch]
-    names = sorted([name for name, _ in STEPS] + ["a10_best"])  # glob sorts: a10 < a2
+    names = sorted(name for name, _ in STEPS)  # glob sorts: a10 < a2
     assert jobs == [[f"ablation={n}", f"seed={s}"] for n in names for s in (0, 1)]
 
 

@@ -1,0 +1,13 @@
+# @package _global_
+# Ablation step 11 = step 10 with 800- instead of 500-step episodes (training and greedy
+# evaluation): the 500-step limit cut off the long detour around the obstacles of layout 115
+# while it was being learned (the reference controller needs 390 steps there).
+defaults:
+  - a10_budget
+  - _self_
+ablation:
+  step: 11
+  name: a11_long_episodes
+  change: env.max_episode_steps=800
+env:
+  max_episode_steps: 800

@@ -1,7 +1,7 @@
 """Look inside a trained run: the greedy episode step by step, with Q values and rewards.
 
 ``python -m omniexp.inspect_run <run dir> [--steps N] [--every K]`` rebuilds the run's env and
-agent from ``.hydra/config.yaml``, loads ``checkpoints/last.pt`` and prints, every K steps
+agent from its ``resolved_config.yaml``, loads ``checkpoints/last.pt`` and prints, every K steps
 of the greedy episode, the observation, the action, the critic's Q(s, a), the reward and its
 per-term split. A critic that answers the same Q for every state and action (a collapsed
 critic) shows at a glance.
@@ -20,6 +20,7 @@ from omegaconf import OmegaConf
 from omniexp.agents.ddpg import DDPG
 from omniexp.build import ConfigError, make_agent, make_env
 from omniexp.config import register_resolvers
+from omniexp.runfiles import config_file
 from omniexp.train.checkpoint import CheckpointError, load_checkpoint
 
 
@@ -37,7 +38,7 @@ def q_action_spread(agent: DDPG, obs: np.ndarray, act_dim: int, n: int = 256) ->
 def inspect_run(run_dir: Path, steps: int, every: int) -> list[dict[str, object]]:
     """Rows (step, obs, action, q, reward, terms) of the greedy episode, every ``every`` steps;
     the first row also holds ``q_action_spread`` at the start state."""
-    cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+    cfg = OmegaConf.load(config_file(run_dir))
     env = make_env(cfg, evaluation=True)  # type: ignore[arg-type]
     obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
     assert obs_shape is not None and act_shape is not None

@@ -1,7 +1,7 @@
 """A trained policy from start poses it was not evaluated from.
 
 ``python -m omniexp.robustness <run dir> [<run dir> ...] [--starts N] [--policy best|last]``
-rebuilds each run's env and agent from ``.hydra/config.yaml`` and ``checkpoints/last.pt``
+rebuilds each run's env and agent from its ``resolved_config.yaml`` and ``checkpoints/last.pt``
 and drives the chosen policy greedily (no noise) from ``N`` start poses drawn uniformly over
 the free map (the exploring-start distribution, seeded by ``--seed``: every run of one layout
 sees the same starts), to the run's own target. ``--policy best`` (the default) is the policy
@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.build import ConfigError, make_agent, make_env
 from omniexp.config import register_resolvers
+from omniexp.runfiles import config_file
 from omniexp.train.checkpoint import CheckpointError, load_checkpoint
 from omniexp.train.evaluate import Policy, actor_policy, run_episode
 
@@ -56,7 +57,7 @@ def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, whic
 def robustness(run_dir: Path, starts: int, which: str, seed: int) -> dict[str, Any]:
     """Greedy episodes of one run's policy from ``starts`` random start poses: the summary
     (rates in [0, 1], errors in m and deg) with the episodes under ``"episodes"``."""
-    cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+    cfg = OmegaConf.load(config_file(run_dir))
     assert isinstance(cfg, DictConfig)
     env = make_env(cfg, evaluation=True)
     env.random_start_prob = 1.0

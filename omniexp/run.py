@@ -1,7 +1,8 @@
 """The Hydra entry point: ``python -m omniexp.run [overrides]``.
 
 One run writes into Hydra's run directory (``HydraConfig.get().runtime.output_dir``):
-``.hydra/`` (resolved config and overrides), ``layout.json`` (the obstacles), TensorBoard
+``.hydra/`` (Hydra's config and overrides, rewritten on every launch), ``resolved_config.yaml``
+(the config this training ran with, written once), ``layout.json`` (the obstacles), TensorBoard
 events, ``checkpoints/last.pt``, ``evaluations.jsonl``, ``metrics.json`` (the final greedy
 evaluation) and ``status.json`` (ok / failed, error, wall time). The task returns
 ``metrics[trainer.objective]`` so Hydra's Optuna sweeper can minimise it.
@@ -21,7 +22,7 @@ import sys
 import time
 import traceback
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import hydra
 import numpy as np
@@ -33,6 +34,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import CheckpointError, ConfigError
+from omniexp.runfiles import config_differences, read_resolved_config, write_resolved_config
 
 if TYPE_CHECKING:
     from omniexp.env.omni_pose_env import OmniPoseEnv
@@ -110,6 +112,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     trainer = make_trainer(cfg, run_dir)
     env = trainer.env
     # Everything is built and checked: only now touch the run directory.
+    write_resolved_config(run_dir, cfg)
     write_json(run_dir / "layout.json", layout_record(cfg, env))
     resumed = bool(cfg.trainer.resume) and trainer.try_resume()
     logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)
@@ -146,6 +149,39 @@ def _status(path: Path, status: str, started: float, **extra: Any) -> None:
     write_json(path, {"status": status, "wall_time_s": time.time() - started, **extra})
 
 
+def _finished_objective(cfg: DictConfig, run_dir: Path) -> float | None:
+    """``trainer.skip_done``: the objective of the finished run in ``run_dir``, ``None`` if it
+    has not finished. A finished run recorded with another config is refused (ConfigError)
+    rather than skipped: its results would be reported under this launch's config."""
+    status, metrics = _read_json(run_dir / "status.json"), _read_json(run_dir / "metrics.json")
+    if not (status and status.get("status") == "ok" and metrics):
+        return None
+    stored = read_resolved_config(run_dir)
+    if stored is not None:
+        current = OmegaConf.to_container(cfg, resolve=True)
+        assert isinstance(current, dict)
+        differences = config_differences(stored, {str(k): v for k, v in current.items()})
+        if differences:
+            more = f" (and {len(differences) - 1} more)" if len(differences) > 1 else ""
+            raise ConfigError(
+                f"trainer.skip_done: {run_dir} holds a finished run of another config, "
+                f"{differences[0]}{more}; launch into another hydra.sweep.dir or move that run"
+            )
+    log.info("%s already done, skipped (trainer.skip_done=true)", run_dir)
+    return _objective(cfg, metrics)
+
+
+def _user_error(exc: BaseException, run_dir: Path, multirun: bool) -> NoReturn:
+    """A sweep job logs the one-line error and re-raises (the other jobs go on); a single
+    run prints it and exits 2."""
+    message = error_line(exc)
+    if multirun:
+        log.error("%s: %s", run_dir, message)
+        raise exc
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
 def task(cfg: DictConfig) -> float:
     """Hydra task: validate, train, write status.json; returns ``metrics[trainer.objective]``.
@@ -158,23 +194,21 @@ def task(cfg: DictConfig) -> float:
     multirun = HydraConfig.get().mode == RunMode.MULTIRUN
     status_path = run_dir / "status.json"
     if bool(cfg.trainer.skip_done):
-        status, metrics = _read_json(status_path), _read_json(run_dir / "metrics.json")
-        if status and status.get("status") == "ok" and metrics:
-            log.info("%s already done, skipped (trainer.skip_done=true)", run_dir)
-            return _objective(cfg, metrics)
+        try:
+            done = _finished_objective(cfg, run_dir)
+        except ConfigError as exc:  # the finished run's files stay as they are
+            _user_error(exc, run_dir, multirun)
+        if done is not None:
+            return done
     started = time.time()
     try:
         validate(cfg)
         metrics = train(cfg, run_dir)
         value = _objective(cfg, metrics)
     except USER_ERRORS as exc:
-        message = error_line(exc)
         if multirun:
-            log.error("%s: %s", run_dir, message)
-            _status(status_path, "failed", started, error=message)
-            raise
-        print(f"error: {message}", file=sys.stderr)
-        sys.exit(2)
+            _status(status_path, "failed", started, error=error_line(exc))
+        _user_error(exc, run_dir, multirun)
     except BaseException as exc:
         message = f"{type(exc).__name__}: {exc}".splitlines()[0]
         _status(status_path, "failed", started, error=message, traceback=traceback.format_exc())

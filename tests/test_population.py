@@ -214,7 +214,7 @@ def test_members_write_what_their_single_runs_write(
             k: v for k, v in b.items() if k not in TIMING
         }
         assert json.loads((member / "status.json").read_text())["status"] == "ok"
-        for name in ("evaluations.jsonl", "layout.json"):
+        for name in ("evaluations.jsonl", "layout.json", "resolved_config.yaml"):
             assert (single / name).read_text() == (member / name).read_text(), name
         np.testing.assert_array_equal(
             np.load(single / "final_path.npy"), np.load(member / "final_path.npy")

@@ -35,6 +35,7 @@ def test_single_run_writes_all_outputs(tmp_path: Path) -> None:
     layout = json.loads((run_dir / "layout.json").read_text())
     assert len(layout["obstacles"]) == 4
     assert (run_dir / ".hydra" / "config.yaml").exists()
+    assert "${" not in (run_dir / "resolved_config.yaml").read_text()  # every value resolved
     assert (run_dir / "checkpoints" / "last.pt").exists()
     assert list((run_dir / "tb").glob("events.out.tfevents.*"))
     assert len((run_dir / "evaluations.jsonl").read_text().splitlines()) == 2

@@ -50,6 +50,21 @@ def test_sweep_names_jobs_and_skip_done_skips_finished_ones(tmp_path: Path) -> N
     assert job_dirs(sweep) == expected  # skip_done is not part of the folder name
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
+    # each run's own config record, which Hydra's relaunch did not touch
+    record = sweep / expected[0] / "resolved_config.yaml"
+    stored = yaml.safe_load(record.read_text())
+    assert stored["reward"]["k3"] == 10 and stored["seed"] == 0 and "hydra" not in stored
+    assert stored["reward"]["terms"]["target_region"]["k3"] == 10  # interpolation resolved
+    # a finished run trained with another config is refused, not skipped, and kept as it is
+    stored["agent"]["tau"] = 0.5
+    record.write_text(yaml.safe_dump(stored))
+    refused = run_cli(*args, "trainer.skip_done=true", cwd=tmp_path)
+    assert refused.returncode == 2
+    line = last_line(refused.stderr)
+    assert line.startswith("error: trainer.skip_done: ") and "agent.tau: 0.5 -> 0.001" in line
+    assert refused.stdout.count("already done, skipped") == 3
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+
 
 @pytest.mark.slow
 def test_failing_job_keeps_the_other_jobs_results(tmp_path: Path) -> None:

@@ -26,6 +26,7 @@ from omniexp.agents.ddpg import DDPG
 from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, validate
 from omniexp.run import USER_ERRORS, layout_record, seed_everything, write_json
+from omniexp.runfiles import write_resolved_config
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer
 
@@ -140,6 +141,7 @@ def build_member(cfg: DictConfig, run_dir: Path) -> Member:
     if type(agent) is not DDPG or agent.backend != "manual":
         raise ConfigError("agent: a population trains DDPG with backend manual only")
     container = cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True))
+    write_resolved_config(run_dir, cfg)
     write_json(run_dir / "layout.json", layout_record(cfg, env))
     logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)
     return Member(

@@ -41,16 +41,10 @@ import numpy as np
 import pandas as pd
 from omegaconf import OmegaConf
 
+from omniexp.runfiles import RUNTIME_KEYS, config_file
+
 #: Override keys that never distinguish configurations.
-IGNORED_KEYS = frozenset(
-    {
-        "seed",
-        "trainer.skip_done",
-        "trainer.resume",
-        "trainer.progress",
-        "trainer.torch_threads",
-    }
-)
+IGNORED_KEYS = frozenset({"seed", *RUNTIME_KEYS})
 OBJECT_COLUMNS = ("curve", "layout", "final_path", "overrides")
 
 
@@ -118,8 +112,9 @@ def _flatten(node: Any, prefix: str, out: dict[str, Any]) -> None:
 
 
 def read_config(run_dir: Path) -> dict[str, Any]:
-    """The run's config (resolved where possible) as a nested dict."""
-    cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+    """The run's config (resolved where possible) as a nested dict: its own
+    ``resolved_config.yaml``, else Hydra's ``.hydra/config.yaml``."""
+    cfg = OmegaConf.load(config_file(run_dir))
     try:
         data = OmegaConf.to_container(cfg, resolve=True)
     except Exception:

@@ -1,0 +1,70 @@
+"""A run folder's own record of its config, and the check that a finished run matches a new
+launch of the same job.
+
+Hydra rewrites ``.hydra/config.yaml`` every time a job is launched into a folder, including a
+job that ``trainer.skip_done`` then skips, so that file describes the latest launch, not
+necessarily the training whose results sit beside it. ``resolved_config.yaml`` is written by
+the training itself (after validation, before anything else) and is never touched again.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+RESOLVED_CONFIG = "resolved_config.yaml"
+HYDRA_CONFIG = Path(".hydra") / "config.yaml"
+#: Keys that change how a run is launched or shown, never what it computes.
+RUNTIME_KEYS = frozenset(
+    {"trainer.skip_done", "trainer.resume", "trainer.progress", "trainer.torch_threads"}
+)
+
+
+def config_file(run_dir: Path) -> Path:
+    """The run's ``resolved_config.yaml``; Hydra's ``.hydra/config.yaml`` for runs older than
+    that record."""
+    own = run_dir / RESOLVED_CONFIG
+    return own if own.is_file() else run_dir / HYDRA_CONFIG
+
+
+def write_resolved_config(run_dir: Path, cfg: DictConfig) -> None:
+    """Write ``cfg`` with every interpolation resolved to ``run_dir/resolved_config.yaml``
+    (atomically: temp file + rename)."""
+    path = run_dir / RESOLVED_CONFIG
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    os.replace(tmp, path)
+
+
+def read_resolved_config(run_dir: Path) -> dict[str, Any] | None:
+    """The run's ``resolved_config.yaml`` as a nested dict; ``None`` if absent or unreadable."""
+    try:
+        data = OmegaConf.to_container(OmegaConf.load(run_dir / RESOLVED_CONFIG))
+    except Exception:  # missing, unreadable or not YAML: no record
+        return None
+    return {str(k): v for k, v in data.items()} if isinstance(data, dict) else None
+
+
+def _flatten(node: Any, prefix: str, out: dict[str, Any]) -> None:
+    if isinstance(node, dict):
+        for key, value in node.items():
+            _flatten(value, f"{prefix}{key}.", out)
+    else:
+        out[prefix[:-1]] = node
+
+
+def config_differences(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:
+    """``key: stored -> current`` for every leaf that differs, :data:`RUNTIME_KEYS` aside;
+    sorted by key."""
+    a: dict[str, Any] = {}
+    b: dict[str, Any] = {}
+    _flatten(stored, "", a)
+    _flatten(current, "", b)
+    return [
+        f"{key}: {a.get(key, '<absent>')!r} -> {b.get(key, '<absent>')!r}"
+        for key in sorted(a.keys() | b.keys())
+        if key not in RUNTIME_KEYS and a.get(key, "<absent>") != b.get(key, "<absent>")
+    ]

@@ -8,15 +8,12 @@ on option names.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from omniexp.agents.ddpg import DDPG
-from omniexp.agents.noise import GaussianNoise, make_noise
-from omniexp.agents.replay import ReplayBuffer
 from omniexp.env.actions import ActionDefinition
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rewards import RewardTerm
@@ -24,7 +21,12 @@ from omniexp.env.states import StateDefinition
 from omniexp.env.terminations import TerminationRule
 from omniexp.errors import ConfigError  # re-exported: ``from omniexp.build import ConfigError``
 from omniexp.sim.kinematics import Kinematics
-from omniexp.train.trainer import FINAL_POLICIES, Trainer, TrainerSettings
+
+if TYPE_CHECKING:  # the learner's side imports torch: only when an agent is built
+    from omniexp.agents.ddpg import DDPG
+    from omniexp.agents.noise import GaussianNoise
+    from omniexp.agents.replay import ReplayBuffer
+    from omniexp.train.trainer import Trainer, TrainerSettings
 
 
 def _instantiate(node: Any, key: str, kind: type) -> Any:
@@ -108,6 +110,8 @@ LOOP_KEYS = ("batch_size", "buffer_size", "learning_starts", "noise")
 
 def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> DDPG:
     """The learner of ``cfg.agent`` (its ``_target_``) with the networks of ``cfg.network``."""
+    from omniexp.agents.ddpg import DDPG
+
     n = cfg.network
     agent_cfg = cast(dict[str, Any], OmegaConf.to_container(cfg.agent))
     node = {k: v for k, v in agent_cfg.items() if k not in LOOP_KEYS}
@@ -131,6 +135,8 @@ def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> DDPG:
 
 
 def make_noise_from_cfg(cfg: DictConfig, act_dim: int) -> GaussianNoise:
+    from omniexp.agents.noise import make_noise
+
     nz = cfg.agent.noise
     try:
         return make_noise(
@@ -147,6 +153,8 @@ def make_noise_from_cfg(cfg: DictConfig, act_dim: int) -> GaussianNoise:
 
 
 def make_buffer(cfg: DictConfig, obs_dim: int, act_dim: int) -> ReplayBuffer:
+    from omniexp.agents.replay import ReplayBuffer
+
     size = int(cfg.agent.buffer_size)
     if size < 1:
         raise ConfigError(f"agent.buffer_size: must be >= 1, got {size}")
@@ -154,6 +162,8 @@ def make_buffer(cfg: DictConfig, obs_dim: int, act_dim: int) -> ReplayBuffer:
 
 
 def make_settings(cfg: DictConfig) -> TrainerSettings:
+    from omniexp.train.trainer import FINAL_POLICIES, TrainerSettings
+
     t, a = cfg.trainer, cfg.agent
     settings = TrainerSettings(
         total_steps=int(t.total_steps),
@@ -194,6 +204,8 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
 def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
     """A trainer with everything the config describes: a training env, an evaluation env
     (always from ``env.start``), the agent, its replay buffer, noise and loop settings."""
+    from omniexp.train.trainer import Trainer
+
     env = make_env(cfg)
     eval_env = make_env(cfg, evaluation=True)
     obs_dim = int(env.observation_space.shape[0])  # type: ignore[index]

@@ -112,9 +112,10 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     trainer = make_trainer(cfg, run_dir)
     env = trainer.env
     # Everything is built and checked: only now touch the run directory.
-    write_resolved_config(run_dir, cfg)
     write_json(run_dir / "layout.json", layout_record(cfg, env))
     resumed = bool(cfg.trainer.resume) and trainer.try_resume()
+    if not resumed:  # a resumed run keeps the record of the config it started with
+        write_resolved_config(run_dir, cfg)
     logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)
     try:
         metrics = trainer.train(logger)

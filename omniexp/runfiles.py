@@ -4,7 +4,8 @@ launch of the same job.
 Hydra rewrites ``.hydra/config.yaml`` every time a job is launched into a folder, including a
 job that ``trainer.skip_done`` then skips, so that file describes the latest launch, not
 necessarily the training whose results sit beside it. ``resolved_config.yaml`` is written by
-the training itself (after validation, before anything else) and is never touched again.
+the training itself when it starts (after validation), is kept when it resumes, and is read by
+the tools that rebuild a run (robustness, inspect_run, the report).
 """
 
 from __future__ import annotations

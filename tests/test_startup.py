@@ -1,6 +1,7 @@
 """Start-up cost of a user error: ``python -m omniexp.run <bad override>`` reports it without
 importing the training stack (torch, TensorBoard, matplotlib), so it costs about Hydra's own
-start-up. Checked on the import log of the real command, not on a timing."""
+start-up; ``omniexp.floor`` never imports it. Checked on the import log of the real command,
+not on a timing."""
 
 from __future__ import annotations
 
@@ -24,11 +25,13 @@ BAD = [
 ]
 
 
-def imported_and_stderr(*args: str, cwd: Path) -> tuple[int, set[str], list[str]]:
-    """Run ``python -X importtime -m omniexp.run ARGS``: its exit code, the top-level packages
-    it imported and its other stderr lines."""
+def imported_and_stderr(
+    *args: str, cwd: Path, module: str = "omniexp.run"
+) -> tuple[int, set[str], list[str]]:
+    """Run ``python -X importtime -m MODULE ARGS``: its exit code, the top-level packages it
+    imported and its other stderr lines."""
     proc = subprocess.run(
-        [sys.executable, "-X", "importtime", "-m", "omniexp.run", *args],
+        [sys.executable, "-X", "importtime", "-m", module, *args],
         cwd=cwd,
         capture_output=True,
         text=True,
@@ -56,3 +59,19 @@ def test_config_error_does_not_import_the_training_stack(
     assert len(stderr) == 1 and stderr[0].startswith(f"error: {expected}"), stderr
     assert {"hydra", "omniexp"} <= imported  # the import log was read
     assert not imported & HEAVY, f"imported {sorted(imported & HEAVY)} before reporting the error"
+
+
+def test_reference_controller_floor_never_imports_torch(tmp_path: Path) -> None:
+    """``omniexp.floor`` drives the classical controller: no learner, so neither a bad value
+    nor a whole run imports the training stack."""
+    code, imported, stderr = imported_and_stderr(
+        "env.dt=-1", f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path, module="omniexp.floor"
+    )
+    assert code == 2 and stderr == ["error: env.dt: must be > 0 (seconds), got -1.0"], stderr
+    assert not imported & HEAVY, sorted(imported & HEAVY)
+    code, imported, stderr = imported_and_stderr(
+        f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path, module="omniexp.floor"
+    )
+    assert code == 0, stderr
+    assert (tmp_path / "run" / "metrics.json").is_file()
+    assert "omniexp" in imported and not imported & {"torch", "tensorboard"}

@@ -79,6 +79,10 @@ def bench(session: nox.Session) -> None:
     session.run("python", "benchmarks/bench_train.py", *session.posargs)
 
 
+#: The obstacle layouts (besides the paper's, layout 0) experiment=best and the floor run on.
+BEST_LAYOUTS = "env.obstacles.layout_seed=" + ",".join(
+    str(n) for n in (*range(100, 120), *range(126, 136))
+)
 #: The sweeps behind docs/results.md: (folder under multirun/reproduce, entry module, overrides).
 REPRODUCE = [
     ("table5", "omniexp.run", ["experiment=table5"]),
@@ -88,44 +92,43 @@ REPRODUCE = [
         ["experiment=table5", "state.normalize=true", "reward.scale=0.01"],
     ),
     ("table6", "omniexp.run", ["experiment=table6", "seed=0"]),
-    # experiment=best as its ablation row (ablation=a10_budget is experiment=best plus the
-    # row's metadata; tests/test_report_ablation.py checks it): 10 seeds on layout 0, seed 0
-    # on the 10 layouts 100-109 that informed its step budget, and on 10 layouts 110-119
-    # that nothing was tuned on
-    ("best", "omniexp.run", ["ablation=a10_budget", "seed=range(0,10)"]),
-    (
-        "best_layouts",
-        "omniexp.run",
-        ["ablation=a10_budget", "seed=0", "env.obstacles.layout_seed=range(100,120)"],
-    ),
+    # experiment=best as its ablation row (ablation=a11_long_episodes is experiment=best plus
+    # the row's metadata; tests/test_report_ablation.py checks it): 10 seeds on layout 0; seed
+    # 0 on layouts 100-119 (100-109 set the step budget, 110-119 the episode length) and on
+    # layouts 126-135 that nothing was tuned on
+    ("best", "omniexp.run", ["ablation=a11_long_episodes", "seed=range(0,10)"]),
+    ("best_layouts", "omniexp.run", ["ablation=a11_long_episodes", "seed=0", BEST_LAYOUTS]),
     # experiment=best on the Table 6 targets, one seed per target as the paper has
     (
         "table6_best",
         "omniexp.run",
-        ["ablation=a10_budget", "env.target.2=range(30,301,30)", "seed=0"],
+        ["ablation=a11_long_episodes", "env.target.2=range(30,301,30)", "seed=0"],
     ),
     (
         "floor",
         "omniexp.floor",
-        ["env.obstacles.layout_seed=" + ",".join(str(n) for n in (0, *range(100, 120)))],
+        [BEST_LAYOUTS.replace("=", "=0,", 1)],
     ),
     ("floor_table6", "omniexp.floor", ["env.target.2=range(30,301,30)"]),
     # the ablation table: conf/ablation/ a0_paper ... a8_fine_state on seeds 2-4 (the three
     # of the planned 0-4 that fit in the session; docs/results.md), a9_select_best on seeds
-    # 0-9, next to the 10 seeds of a10_budget ("best" above), reported with --format ablation
+    # 0-9 and a10_budget on seeds 0-9, next to the 10 seeds of a11_long_episodes ("best"
+    # above), reported with --format ablation
     ("ablation", "omniexp.run", ["ablation=glob(a*,exclude=[a9*,a10*,a11*])", "seed=range(2,5)"]),
     ("select_best", "omniexp.run", ["ablation=a9_select_best", "seed=range(0,10)"]),
+    ("budget", "omniexp.run", ["ablation=a10_budget", "seed=range(0,10)"]),
 ]
 #: Sweeps that share a folder with another one (name -> folder under multirun/reproduce).
-SWEEP_FOLDER = {"best": "ablation", "select_best": "ablation"}
+SWEEP_FOLDER = {"best": "ablation", "select_best": "ablation", "budget": "ablation"}
 
 
 @nox.session(python=PYTHON)
 def reproduce(session: nox.Session) -> None:
     """docs/results.md at full budget: Tables 5 and 6, the best configuration on the paper's
-    layout and on 20 unseen layouts, the reference-controller floor, and their reports.
+    layout and on 30 other layouts, the ablation, the reference-controller floor, and their
+    reports.
 
-    Long (about three hours on 2 cores; DDPG sweeps train as populations). ``nox -s reproduce --
+    Long (about four hours on 2 cores; DDPG sweeps train as populations). ``nox -s reproduce --
     table5 best`` runs only the named sweeps; finished jobs are skipped on a re-run.
     """
     install(session)

@@ -65,7 +65,7 @@ TOUCHES = {
     "a11_long_episodes": ("env.",),
 }
 #: The step that is exactly ``experiment=best`` (but for the ablation metadata).
-BEST_STEP = "a10_budget"
+BEST_STEP = "a11_long_episodes"
 
 
 def composed(*overrides: str) -> DictConfig:

@@ -1,7 +1,8 @@
 # @package _global_
 # Ablation step 11 = step 10 with 800- instead of 500-step episodes (training and greedy
-# evaluation): the 500-step limit cut off the long detour around the obstacles of layout 115
-# while it was being learned (the reference controller needs 390 steps there).
+# evaluation); this is experiment=best (tests/test_report_ablation.py checks it). The 500-step
+# limit cut off the long detour around layout 115's obstacles while it was being learned
+# (the reference controller needs 390 steps there).
 defaults:
   - a10_budget
   - _self_

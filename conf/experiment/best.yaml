@@ -4,7 +4,8 @@
 # goal features, a minimum-time shaped reward with log-progress terms that ends on reaching
 # the pose (0.01 m, 0.5 deg),
 # exploring starts for training episodes, TD3, a longer horizon and faster target updates,
-# 150k env steps with a greedy evaluation every 5k, reporting the best evaluated policy.
+# 150k env steps with a greedy evaluation every 5k, 800-step episodes, reporting the best
+# evaluated policy.
 # Network, batch, buffer and wheel limit are the paper's.
 #   python -m omniexp.run experiment=best
 #   python -m omniexp.run -m experiment=best hydra/launcher=population seed=range(0,10)
@@ -22,6 +23,7 @@ reward:
   k_logtheta: 1.0                 # at every scale
 env:
   random_start_prob: 0.5
+  max_episode_steps: 800          # 500 cut off layout 115's long detour while it was learned
 agent:
   gamma: 0.99
   tau: 0.005

@@ -34,7 +34,12 @@ from omegaconf.errors import OmegaConfBaseException
 
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import CheckpointError, ConfigError
-from omniexp.runfiles import config_differences, read_resolved_config, write_resolved_config
+from omniexp.runfiles import (
+    config_differences,
+    read_json,
+    read_resolved_config,
+    write_resolved_config,
+)
 
 if TYPE_CHECKING:
     from omniexp.env.omni_pose_env import OmniPoseEnv
@@ -78,14 +83,6 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
     os.replace(tmp, path)
-
-
-def _read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
 
 
 def layout_record(cfg: DictConfig, env: OmniPoseEnv) -> dict[str, Any]:
@@ -154,7 +151,7 @@ def _finished_objective(cfg: DictConfig, run_dir: Path) -> float | None:
     """``trainer.skip_done``: the objective of the finished run in ``run_dir``, ``None`` if it
     has not finished. A finished run recorded with another config is refused (ConfigError)
     rather than skipped: its results would be reported under this launch's config."""
-    status, metrics = _read_json(run_dir / "status.json"), _read_json(run_dir / "metrics.json")
+    status, metrics = read_json(run_dir / "status.json"), read_json(run_dir / "metrics.json")
     if not (status and status.get("status") == "ok" and metrics):
         return None
     stored = read_resolved_config(run_dir)

@@ -1,5 +1,5 @@
-"""A run folder's own record of its config, and the check that a finished run matches a new
-launch of the same job.
+"""Reading a run folder's files: its JSON records, its own record of its config, and the
+check that a finished run matches a new launch of the same job.
 
 Hydra rewrites ``.hydra/config.yaml`` every time a job is launched into a folder, including a
 job that ``trainer.skip_done`` then skips, so that file describes the latest launch, not
@@ -10,6 +10,7 @@ the tools that rebuild a run (robustness, inspect_run, the report).
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,16 @@ HYDRA_CONFIG = Path(".hydra") / "config.yaml"
 RUNTIME_KEYS = frozenset(
     {"trainer.skip_done", "trainer.resume", "trainer.progress", "trainer.torch_threads"}
 )
+
+
+def read_json(path: Path) -> dict[str, Any] | None:
+    """A JSON object file (status.json, metrics.json, layout.json) as a dict; ``None`` if it is
+    missing, unreadable or not an object."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def config_file(run_dir: Path) -> Path:

@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 from omegaconf import OmegaConf
 
-from omniexp.runfiles import RUNTIME_KEYS, config_file
+from omniexp.runfiles import RUNTIME_KEYS, config_file, read_json
 
 #: Override keys that never distinguish configurations.
 IGNORED_KEYS = frozenset({"seed", *RUNTIME_KEYS})
@@ -91,14 +91,6 @@ def is_ignored(key: str, extra: Iterable[str] = ()) -> bool:
         or key == "hydra"
         or key.startswith(("hydra.", "hydra/"))
     )
-
-
-def _read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
 
 
 def _flatten(node: Any, prefix: str, out: dict[str, Any]) -> None:
@@ -183,8 +175,8 @@ def read_tensorboard_evals(log_dir: Path) -> pd.DataFrame | None:
 def read_run(run_dir: Path, root: Path) -> dict[str, Any]:
     """One row of the runs frame (see the module docstring), without the group columns."""
     cfg = read_config(run_dir)
-    status = _read_json(run_dir / "status.json")
-    metrics = _read_json(run_dir / "metrics.json")
+    status = read_json(run_dir / "status.json")
+    metrics = read_json(run_dir / "metrics.json")
     if status is None:
         state, error = "missing", "no status.json (job not finished or killed)"
     elif status.get("status") != "ok":
@@ -210,7 +202,7 @@ def read_run(run_dir: Path, root: Path) -> dict[str, Any]:
     if metrics is not None:
         row.update({k: v for k, v in metrics.items() if k not in row})
     row["curve"], row["curve_source"] = read_curve(run_dir)
-    row["layout"] = _read_json(run_dir / "layout.json")
+    row["layout"] = read_json(run_dir / "layout.json")
     final_path = run_dir / "final_path.npy"
     row["final_path"] = np.load(final_path) if final_path.is_file() else None
     row["_exclude"] = read_exclude_keys(run_dir)

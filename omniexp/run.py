@@ -2,7 +2,7 @@
 
 One run writes into Hydra's run directory (``HydraConfig.get().runtime.output_dir``):
 ``.hydra/`` (Hydra's config and overrides, rewritten on every launch), ``resolved_config.yaml``
-(the config this training ran with, written once), ``layout.json`` (the obstacles), TensorBoard
+(the config this training ran with; kept on resume), ``layout.json`` (the obstacles), TensorBoard
 events, ``checkpoints/last.pt``, ``evaluations.jsonl``, ``metrics.json`` (the final greedy
 evaluation) and ``status.json`` (ok / failed, error, wall time). The task returns
 ``metrics[trainer.objective]`` so Hydra's Optuna sweeper can minimise it.

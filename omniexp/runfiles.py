@@ -60,21 +60,20 @@ def read_resolved_config(run_dir: Path) -> dict[str, Any] | None:
     return {str(k): v for k, v in data.items()} if isinstance(data, dict) else None
 
 
-def _flatten(node: Any, prefix: str, out: dict[str, Any]) -> None:
+def flatten_config(node: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested config dict as ``{"a.b.c": value}``, lists as tuples (hashable, comparable)."""
     if isinstance(node, dict):
+        out: dict[str, Any] = {}
         for key, value in node.items():
-            _flatten(value, f"{prefix}{key}.", out)
-    else:
-        out[prefix[:-1]] = node
+            out.update(flatten_config(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: tuple(node) if isinstance(node, list) else node}
 
 
 def config_differences(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """``key: stored -> current`` for every leaf that differs, :data:`RUNTIME_KEYS` aside;
     sorted by key."""
-    a: dict[str, Any] = {}
-    b: dict[str, Any] = {}
-    _flatten(stored, "", a)
-    _flatten(current, "", b)
+    a, b = flatten_config(stored), flatten_config(current)
     return [
         f"{key}: {a.get(key, '<absent>')!r} -> {b.get(key, '<absent>')!r}"
         for key in sorted(a.keys() | b.keys())

@@ -10,6 +10,10 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from hydra._internal.config_loader_impl import ConfigLoaderImpl
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra._internal.utils import create_config_search_path
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig
 
 from omniexp.config import register_resolvers
@@ -28,6 +32,15 @@ TINY = [
     "trainer.eval_images=false",
     "env.max_episode_steps=100",
 ]
+
+
+def sweep_jobs(overrides: list[str]) -> list[list[str]]:
+    """The job override lists Hydra's basic sweeper launches for ``-m OVERRIDES`` (``glob``
+    over config groups included)."""
+    register_resolvers()
+    loader = ConfigLoaderImpl(config_search_path=create_config_search_path(CONF))
+    parsed = OverridesParser.create(config_loader=loader).parse_overrides(overrides)
+    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
 
 
 @pytest.fixture

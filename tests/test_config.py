@@ -9,10 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CONF, TINY
+from conftest import CONF, TINY, sweep_jobs
 from hydra import compose, initialize_config_dir
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import ConfigCompositionException
 from omegaconf import DictConfig, OmegaConf
 
@@ -239,16 +237,15 @@ def test_smoke_preset_matches_the_tiny_test_budget() -> None:
     assert composed("experiment=smoke") == composed(*TINY)
 
 
-def sweep_jobs(preset: str) -> list[list[str]]:
+def preset_jobs(preset: str) -> list[list[str]]:
     """The jobs Hydra's basic sweeper launches for ``-m experiment=<preset>``."""
     cfg = composed(f"experiment={preset}", hydra=True)
     params = [f"{key}={value}" for key, value in cfg.hydra.sweeper.params.items()]
-    overrides = OverridesParser.create().parse_overrides([*params, f"experiment={preset}"])
-    return [job for batch in BasicSweeper.split_arguments(overrides, None) for job in batch]
+    return sweep_jobs([*params, f"experiment={preset}"])
 
 
 def test_table5_sweeps_both_methods_times_ten_seeds() -> None:
-    jobs = sweep_jobs("table5")
+    jobs = preset_jobs("table5")
     pairs = {(j[0], j[1]) for j in jobs}
     assert len(jobs) == 20 and len(pairs) == 20
     assert pairs == {
@@ -263,7 +260,7 @@ def test_table5_sweeps_both_methods_times_ten_seeds() -> None:
 
 
 def test_table6_sweeps_target_orientations_times_seeds() -> None:
-    jobs = sweep_jobs("table6")
+    jobs = preset_jobs("table6")
     angles = sorted({int(j[0].split("=")[1]) for j in jobs})
     assert angles == list(range(30, 301, 30))
     assert len(jobs) == 10 * 5

@@ -12,12 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from conftest import CONF, TINY, run_cli
+from conftest import CONF, TINY, run_cli, sweep_jobs
 from hydra import compose, initialize_config_dir
-from hydra._internal.config_loader_impl import ConfigLoaderImpl
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-from hydra._internal.utils import create_config_search_path
-from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import ConfigCompositionException
 from omegaconf import DictConfig, OmegaConf
 
@@ -150,11 +146,7 @@ def test_tiny_budget_of_a_step_with_experiment_smoke() -> None:
 
 
 def test_sweep_glob_runs_every_step() -> None:
-    register_resolvers()
-    loader = ConfigLoaderImpl(config_search_path=create_config_search_path(CONF))
-    parser = OverridesParser.create(config_loader=loader)
-    overrides = parser.parse_overrides(["ablation=glob(a*)", "seed=range(0,2)"])
-    jobs = [job for batch in BasicSweeper.split_arguments(overrides, None) for job in batch]
+    jobs = sweep_jobs(["ablation=glob(a*)", "seed=range(0,2)"])
     names = sorted(name for name, _ in STEPS)  # glob sorts: a10 < a2
     assert jobs == [[f"ablation={n}", f"seed={s}"] for n in names for s in (0, 1)]
 

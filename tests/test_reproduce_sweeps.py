@@ -8,14 +8,10 @@ import importlib.util
 from types import ModuleType
 
 import pytest
-from conftest import CONF, ROOT
+from conftest import CONF, ROOT, sweep_jobs
 from hydra import compose, initialize_config_dir
-from hydra._internal.config_loader_impl import ConfigLoaderImpl
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-from hydra._internal.utils import create_config_search_path
-from hydra.core.override_parser.overrides_parser import OverridesParser
 
-from omniexp.config import register_resolvers, validate
+from omniexp.config import validate
 
 
 def load_noxfile() -> ModuleType:
@@ -29,14 +25,6 @@ def load_noxfile() -> ModuleType:
 NOXFILE = load_noxfile()
 
 
-def jobs(overrides: list[str]) -> list[list[str]]:
-    """The job override lists Hydra's basic sweeper makes of ``overrides``."""
-    register_resolvers()
-    loader = ConfigLoaderImpl(config_search_path=create_config_search_path(CONF))
-    parsed = OverridesParser.create(config_loader=loader).parse_overrides(overrides)
-    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
-
-
 @pytest.mark.parametrize(
     ("name", "module", "overrides"), NOXFILE.REPRODUCE, ids=[r[0] for r in NOXFILE.REPRODUCE]
 )
@@ -44,7 +32,7 @@ def test_every_reproduce_job_composes_and_validates(
     name: str, module: str, overrides: list[str]
 ) -> None:
     assert module in ("omniexp.run", "omniexp.floor"), name
-    expanded = jobs(overrides)
+    expanded = sweep_jobs(overrides)
     assert expanded, name
     distinct = {tuple(o for o in job if not o.startswith("seed=")) for job in expanded}
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
@@ -56,7 +44,7 @@ def test_best_sweeps_run_experiment_best_on_the_documented_layouts() -> None:
     sweeps = {name: overrides for name, _, overrides in NOXFILE.REPRODUCE}
     step = "ablation=a11_long_episodes"  # tests/test_report_ablation.py: this step is best
     assert step in sweeps["best"] and step in sweeps["best_layouts"]
-    layouts = {int(job[-1].split("=")[1]) for job in jobs(sweeps["best_layouts"])}
+    layouts = {int(job[-1].split("=")[1]) for job in sweep_jobs(sweeps["best_layouts"])}
     assert layouts == set(range(100, 120)) | set(range(126, 136))
-    floor = {int(job[-1].split("=")[1]) for job in jobs(sweeps["floor"])}
+    floor = {int(job[-1].split("=")[1]) for job in sweep_jobs(sweeps["floor"])}
     assert floor == layouts | {0}

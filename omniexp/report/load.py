@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 from omegaconf import OmegaConf
 
-from omniexp.runfiles import RUNTIME_KEYS, config_file, read_json
+from omniexp.runfiles import RUNTIME_KEYS, config_file, flatten_config, read_json
 
 #: Override keys that never distinguish configurations.
 IGNORED_KEYS = frozenset({"seed", *RUNTIME_KEYS})
@@ -91,16 +91,6 @@ def is_ignored(key: str, extra: Iterable[str] = ()) -> bool:
         or key == "hydra"
         or key.startswith(("hydra.", "hydra/"))
     )
-
-
-def _flatten(node: Any, prefix: str, out: dict[str, Any]) -> None:
-    if isinstance(node, dict):
-        for key, value in node.items():
-            _flatten(value, f"{prefix}{key}.", out)
-    elif isinstance(node, list):
-        out[prefix[:-1]] = tuple(node)
-    else:
-        out[prefix[:-1]] = node
 
 
 def read_config(run_dir: Path) -> dict[str, Any]:
@@ -194,8 +184,7 @@ def read_run(run_dir: Path, root: Path) -> dict[str, Any]:
         "overrides": read_overrides(run_dir),
         "job_wall_time_s": (status or {}).get("wall_time_s", math.nan),
     }
-    flat: dict[str, Any] = {}
-    _flatten(cfg, "", flat)
+    flat = flatten_config(cfg)
     row.update({f"cfg.{k}": v for k, v in flat.items()})
     target = flat.get("env.target")
     row["target_deg"] = float(target[2]) if isinstance(target, tuple) and len(target) > 2 else None

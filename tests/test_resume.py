@@ -238,3 +238,52 @@ def test_divergence_fails_the_run_and_keeps_the_last_good_checkpoint(tmp_path: P
     assert state["step"] == 100  # the last checkpoint before learning started
     for net in ("actor", "critic", "actor_target", "critic_target"):
         assert all(torch.isfinite(v).all() for v in state["agent"][net].values()), net
+
+
+class _Killed(Exception):
+    """Stands for a SIGKILL right after a checkpoint was written."""
+
+
+@pytest.mark.parametrize(
+    ("eval_interval", "kill_at"),
+    [
+        ("150", 50),  # before learning starts and before the first evaluation (empty path)
+        ("150", 100),  # learning, no evaluation yet
+        ("150", 400),  # between evaluations
+        ("150", 950),  # after the last periodic evaluation (900), before the final one
+        ("0", 500),  # no periodic evaluations at all
+    ],
+)
+def test_resume_from_a_checkpoint_at_any_point_of_the_run(
+    reference: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    eval_interval: str,
+    kill_at: int,
+) -> None:
+    """A run killed just after any of its checkpoints resumes and ends as if never stopped."""
+    from omniexp.train.trainer import Trainer
+
+    overrides = [f"trainer.eval_interval={eval_interval}", "trainer.checkpoint_interval=50"]
+    if eval_interval == "150":
+        want = reference
+    else:
+        want = tmp_path / "uninterrupted"
+        in_process(want, *overrides)
+    save = Trainer.save
+
+    def save_then_die(self: Trainer, logger: Any = None) -> None:
+        save(self, logger)
+        if self.step == kill_at:
+            raise _Killed
+
+    monkeypatch.setattr(Trainer, "save", save_then_die)
+    run_dir = tmp_path / "cut"
+    with pytest.raises(_Killed):
+        in_process(run_dir, *overrides)
+    monkeypatch.setattr(Trainer, "save", save)
+    assert checkpoint_step(run_dir / "checkpoints" / "last.pt") == kill_at
+    assert not (run_dir / "metrics.json").exists()
+    in_process(run_dir, *overrides, "trainer.resume=true")
+    assert read_metrics(run_dir) == read_metrics(want)
+    assert (run_dir / "evaluations.jsonl").read_text() == (want / "evaluations.jsonl").read_text()

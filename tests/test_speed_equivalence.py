@@ -1,4 +1,14 @@
-"""The fast learner (``backend: manual``) computes exactly what the autograd learner computes."""
+"""The fast learner (``backend: manual``) computes what the autograd learner computes.
+
+Across backends the comparison is to :data:`RTOL` / :data:`ATOL`, not bit for bit: both call
+the same aten kernels, but the manual learner runs Adam and the soft update over one flat
+vector per network, and whether torch's CPU kernels round an element the same in a long
+vector as in a short one depends on the CPU (bit-equal on AVX-512 Intel Xeons; TD3's twin
+critic differed by 3e-8 after 7 updates on an AMD EPYC without AVX-512). One update moves a
+weight by about the learning rate (1e-3), so a wrong gradient is off by orders of magnitude
+more than the tolerance. Within one backend (a resumed agent against one that never stopped)
+the comparison stays bit for bit: same process, same kernels.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +22,8 @@ from omniexp.agents.ddpg import DDPG, TD3
 from omniexp.agents.replay import Batch, ReplayBuffer
 
 OBS, ACT = 3, 3
+#: Tolerance of the cross-backend comparisons (see the module docstring).
+RTOL, ATOL = 1e-5, 1e-6
 
 
 def make_batch(rng: np.random.Generator, size: int = 64) -> Batch:
@@ -48,11 +60,22 @@ def tensors(agent: DDPG) -> dict[str, torch.Tensor]:
     return out
 
 
-def assert_same(ref: DDPG, fast: DDPG) -> None:
+def assert_same(ref: DDPG, fast: DDPG, exact: bool = False) -> None:
+    """Every weight and Adam moment agrees: to RTOL / ATOL, or bit for bit if ``exact``;
+    Adam's step counts always exactly."""
     a, b = tensors(ref), tensors(fast)
     assert a.keys() == b.keys()
     for key in a:
-        assert torch.equal(a[key], b[key]), (key, (a[key] - b[key]).abs().max().item())
+        if exact or key.endswith(".step"):
+            assert torch.equal(a[key], b[key]), (key, (a[key] - b[key]).abs().max().item())
+        else:
+            torch.testing.assert_close(a[key], b[key], rtol=RTOL, atol=ATOL, msg=key)
+
+
+def assert_stats_close(a: dict[str, float], b: dict[str, float]) -> None:
+    assert a.keys() == b.keys()
+    for key in a:
+        assert b[key] == pytest.approx(a[key], rel=RTOL, abs=ATOL), key
 
 
 def run_both(ref: DDPG, fast: DDPG, steps: int, seed: int = 1) -> None:
@@ -63,12 +86,12 @@ def run_both(ref: DDPG, fast: DDPG, steps: int, seed: int = 1) -> None:
         s_ref = ref.update(batch)
         torch.manual_seed(123)
         s_fast = fast.update(batch)
-        assert s_ref == s_fast
+        assert_stats_close(s_ref, s_fast)
     assert ref.updates == fast.updates
 
 
 @pytest.mark.parametrize("activation", ["tanh", "relu", "elu", "silu"])
-def test_ddpg_manual_matches_autograd_bit_for_bit(activation: str) -> None:
+def test_ddpg_manual_matches_autograd(activation: str) -> None:
     ref, fast = pair(activation=activation)
     run_both(ref, fast, steps=8)
     assert_same(ref, fast)
@@ -77,7 +100,7 @@ def test_ddpg_manual_matches_autograd_bit_for_bit(activation: str) -> None:
     )
 
 
-def test_td3_manual_matches_autograd_bit_for_bit() -> None:
+def test_td3_manual_matches_autograd() -> None:
     ref, fast = pair(TD3, policy_delay=2)
     run_both(ref, fast, steps=7)
     assert_same(ref, fast)
@@ -94,12 +117,12 @@ def test_act_and_target_match() -> None:
     run_both(ref, fast, steps=3)
     rng = np.random.default_rng(5)
     batch = make_batch(rng)
-    assert torch.equal(ref.target(batch), fast.target(batch))
+    torch.testing.assert_close(ref.target(batch), fast.target(batch), rtol=RTOL, atol=ATOL)
     assert ref.target(batch).shape == (64, 1)
     for obs in batch.obs[:5]:
         a_ref, a_fast = ref.act(obs), fast.act(obs)
         assert a_fast.shape == (ACT,)
-        np.testing.assert_array_equal(a_ref, a_fast)
+        np.testing.assert_allclose(a_ref, a_fast, rtol=RTOL, atol=ATOL)
 
 
 def test_checkpoint_round_trip_across_backends() -> None:
@@ -115,6 +138,7 @@ def test_checkpoint_round_trip_across_backends() -> None:
     resumed_ref.load_state_dict(copy.deepcopy(state))
     run_both(ref, fast, steps=3, seed=9)
     run_both(resumed_ref, resumed_fast, steps=3, seed=9)
+    assert_same(fast, resumed_fast, exact=True)  # same backend: bit for bit
     assert_same(ref, resumed_fast)
     assert_same(ref, resumed_ref)
 
@@ -137,6 +161,7 @@ def test_interleaved_act_and_target_keep_the_update_exact() -> None:
     """act() and target() between updates (as the trainer and evaluation call them) share
     no state with the update: both backends still match, and what they returned stays put."""
     ref, fast = pair(TD3, policy_delay=2)
+    _, plain = pair(TD3, policy_delay=2)  # the manual learner, never interrupted
     rng = np.random.default_rng(4)
     kept = []
     for _ in range(5):
@@ -148,8 +173,12 @@ def test_interleaved_act_and_target_keep_the_update_exact() -> None:
         torch.manual_seed(123)
         s_ref = ref.update(batch)
         torch.manual_seed(123)
-        assert fast.update(batch) == s_ref
+        s_fast = fast.update(batch)
+        assert_stats_close(s_ref, s_fast)
+        torch.manual_seed(123)
+        assert plain.update(batch) == s_fast  # same backend: bit for bit
     assert_same(ref, fast)
+    assert_same(plain, fast, exact=True)
     for action, action_then, y, y_then in kept:
         np.testing.assert_array_equal(action, action_then)
         assert torch.equal(y, y_then)

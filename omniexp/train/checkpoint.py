@@ -16,7 +16,9 @@ from omniexp.errors import CheckpointError  # re-exported from here, as before
 #: paths, RNG states). Loading allows only these, so a crafted file cannot run code
 #: (``torch.load(weights_only=True)``).
 _NUMPY_CORE: Any = np._core if hasattr(np, "_core") else np.core  # numpy 1.x: np.core
-_NUMPY_GLOBALS = [_NUMPY_CORE.multiarray._reconstruct, np.ndarray, np.dtype] + [
+#: ``bytes``: numpy pickles an empty array's data as a ``bytes()`` call (a checkpoint taken before
+#: the first evaluation holds one, the empty path); constructing bytes runs no code.
+_NUMPY_GLOBALS = [_NUMPY_CORE.multiarray._reconstruct, np.ndarray, np.dtype, bytes] + [
     getattr(np.dtypes, name) for name in dir(np.dtypes) if name.endswith("DType")
 ]
 

@@ -96,6 +96,7 @@ def make_env(
             layout_seed=int(obstacles.layout_seed),
             clearance=float(obstacles.clearance),
             random_start_prob=0.0 if evaluation else float(e.get("random_start_prob", 0.0)),
+            task=cast(dict[str, Any], OmegaConf.to_container(e.task)) if "task" in e else None,
             render_mode=render_mode,
         )
     except ConfigError:
@@ -176,6 +177,12 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
         progress=bool(t.progress),
         eval_images=bool(t.eval_images),
         final_policy=str(t.final_policy),
+        eval_episodes=int(t.eval_episodes),
+        test_episodes=int(t.test_episodes),
+        eval_seed=int(t.eval_seed),
+        test_seed=int(t.test_seed),
+        goal_position_tol=float(t.goal_position_tol),
+        goal_orientation_tol_deg=float(t.goal_orientation_tol_deg),
     )
     if settings.final_policy not in FINAL_POLICIES:
         raise ConfigError(
@@ -202,21 +209,30 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
 
 
 def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
-    """A trainer with everything the config describes: a training env, an evaluation env
-    (always from ``env.start``), the agent, its replay buffer, noise and loop settings."""
+    """A trainer with everything the config describes: a training env, an env for the
+    paper's evaluation episode (always from ``env.start``), one for the validation and test
+    sets, the agent, its replay buffer, noise and loop settings."""
+    from omniexp.env.tasks import TaskError
     from omniexp.train.trainer import Trainer
 
     env = make_env(cfg)
     eval_env = make_env(cfg, evaluation=True)
     obs_dim = int(env.observation_space.shape[0])  # type: ignore[index]
     act_dim = int(env.action_space.shape[0])  # type: ignore[index]
-    return Trainer(
-        env=env,
-        eval_env=eval_env,
-        agent=make_agent(cfg, obs_dim, act_dim),
-        buffer=make_buffer(cfg, obs_dim, act_dim),
-        noise=make_noise_from_cfg(cfg, act_dim),
-        settings=make_settings(cfg),
-        run_dir=run_dir,
-        seed=int(cfg.seed),
-    )
+    settings = make_settings(cfg)
+    try:
+        return Trainer(
+            env=env,
+            eval_env=eval_env,
+            agent=make_agent(cfg, obs_dim, act_dim),
+            buffer=make_buffer(cfg, obs_dim, act_dim),
+            noise=make_noise_from_cfg(cfg, act_dim),
+            settings=settings,
+            run_dir=run_dir,
+            seed=int(cfg.seed),
+            protocol_env=make_env(cfg, evaluation=True),
+        )
+    except (TaskError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(str(exc)) from exc

@@ -102,6 +102,7 @@ _NOISE_KIND = _one_of("gaussian", "ou")
 _BACKEND = _one_of("manual", "autograd")
 _DECAY_UNIT = _one_of("episode", "step")
 _OBJECTIVE = _one_of(*OBJECTIVES)
+_PART = _one_of("fixed", "random")
 
 #: Checked when the key is present (TD3's keys only exist with agent=td3).
 RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
@@ -119,6 +120,11 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("env.obstacles.count", _int_ge(0), "an integer >= 0"),
     ("env.obstacles.layout_seed", _int_ge(0), "an integer >= 0"),
     ("env.obstacles.clearance", _ge(0), ">= 0 (metres)"),
+    ("env.task.start", *_PART),
+    ("env.task.target", *_PART),
+    ("env.task.layout", *_PART),
+    ("env.task.min_target_distance", _ge(0), ">= 0 (metres)"),
+    ("env.task.pose_margin", _ge(0), ">= 0 (metres)"),
     ("reward.scale", _gt(0), "> 0"),
     ("reward.r1", lambda v: _is_num(v) and v <= 0, "<= 0 (a penalty)"),
     ("reward.r2", lambda v: _is_num(v) and v <= 0, "<= 0 (a penalty)"),
@@ -154,6 +160,12 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("trainer.log_interval", _int_ge(1), "an integer >= 1"),
     ("trainer.torch_threads", _int_ge(1), "an integer >= 1"),
     ("trainer.objective", *_OBJECTIVE),
+    ("trainer.eval_episodes", _int_ge(0), "an integer >= 0 (0: no validation set)"),
+    ("trainer.test_episodes", _int_ge(0), "an integer >= 0 (0: no test set)"),
+    ("trainer.eval_seed", _int_ge(0), "an integer >= 0"),
+    ("trainer.test_seed", _int_ge(0), "an integer >= 0"),
+    ("trainer.goal_position_tol", _gt(0), "> 0 (metres)"),
+    ("trainer.goal_orientation_tol_deg", _gt(0), "> 0 (degrees)"),
 )
 
 _ABSENT = object()

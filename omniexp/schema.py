@@ -39,6 +39,18 @@ class ObstaclesConfig:
 
 
 @dataclass
+class TaskConfig:
+    """Each episode's layout, start and target: ``fixed`` (the configured ones) or ``random``
+    (omniexp/env/tasks.py); distances [m]."""
+
+    start: str = "fixed"
+    target: str = "fixed"
+    layout: str = "fixed"
+    min_target_distance: float = 1.0
+    pose_margin: float = 0.2
+
+
+@dataclass
 class EnvConfig:
     """The world: step [s], map size [m], start/target (x [m], y [m], theta [deg]), d0 [m]."""
 
@@ -52,6 +64,7 @@ class EnvConfig:
     random_start_prob: float = 0.0  # exploring starts for training episodes (not the paper)
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
 
 
 @dataclass
@@ -184,6 +197,12 @@ class TrainerConfig:
     progress: bool = MISSING
     eval_images: bool = MISSING
     final_policy: str = "last"
+    eval_episodes: int = 20  # validation episodes per evaluation (selection reads only these)
+    test_episodes: int = 100  # test episodes at the end of the run (metrics.json test_*)
+    eval_seed: int = 1  # seed of the validation episodes
+    test_seed: int = 2  # seed of the test episodes
+    goal_position_tol: float = 0.02  # m: "within goal" for the *_within_goal_rate figures
+    goal_orientation_tol_deg: float = 1.0  # deg
 
 
 @dataclass

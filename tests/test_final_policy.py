@@ -1,4 +1,4 @@
-"""``trainer.final_policy``: report the last policy, or the best greedy evaluation's."""
+"""``trainer.final_policy``: report the last policy, or the best validated one's."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pytest
 from test_trainer import compose_tiny, run_tiny
 
 from omniexp.build import ConfigError, make_trainer
+from omniexp.train.protocol import SUMMARY_KEYS, validation_score
 from omniexp.train.selection import selection_score
 
 
@@ -18,12 +19,16 @@ def _evaluations(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in (run_dir / "evaluations.jsonl").read_text().splitlines()]
 
 
-def test_best_reports_the_best_evaluated_policy_and_keeps_the_last(tmp_path: Path) -> None:
+def _validation_scores(evals: list[dict]) -> list[float]:
+    return [validation_score({k: e[f"val_{k}"] for k in SUMMARY_KEYS}) for e in evals]
+
+
+def test_best_reports_the_best_validated_policy_and_keeps_the_last(tmp_path: Path) -> None:
     metrics = run_tiny(tmp_path, "trainer.final_policy=best", "trainer.eval_interval=50")
     evals = _evaluations(tmp_path)
     assert [e["step"] for e in evals] == [50, 100, 150, 200, 250, 300]
-    scores = [selection_score(e) for e in evals]
-    chosen = evals[int(np.argmin(scores))]
+    assert all(e["val_episodes"] == 20 for e in evals)
+    chosen = evals[int(np.argmin(_validation_scores(evals)))]
     assert metrics["selected_step"] == chosen["step"]
     # the env and the policy are deterministic: re-running the stored actor repeats its episode
     assert metrics["final_position_error"] == chosen["final_position_error"]
@@ -35,6 +40,36 @@ def test_best_reports_the_best_evaluated_policy_and_keeps_the_last(tmp_path: Pat
         metrics["final_position_error"]
     )
     assert json.loads((tmp_path / "metrics.json").read_text())["selected_step"] == chosen["step"]
+    # the shipped (selected) policy's test set, and the last policy's beside it
+    assert metrics["test_episodes"] == 100 and metrics["last_test_episodes"] == 100
+    rows = (tmp_path / "test_episodes.jsonl").read_text().splitlines()
+    assert len(rows) == 100
+    within = np.mean([json.loads(r)["within_goal"] for r in rows])
+    assert metrics["test_within_goal_rate"] == pytest.approx(within)
+
+
+def test_selection_never_reads_a_test_episode(tmp_path: Path) -> None:
+    """Other test episodes (another test_seed) change the test figures, not the selection."""
+    runs = {}
+    for test_seed in (2, 77):
+        run_dir = tmp_path / f"t{test_seed}"
+        runs[test_seed] = run_tiny(
+            run_dir, "trainer.final_policy=best", "trainer.eval_interval=50",
+            f"trainer.test_seed={test_seed}",
+        )  # fmt: skip
+        runs[test_seed]["evaluations"] = _evaluations(run_dir)
+        rows = (run_dir / "test_episodes.jsonl").read_text().splitlines()
+        runs[test_seed]["rows"] = [json.loads(r) for r in rows]
+    a, b = runs[2], runs[77]
+    assert a["rows"] != b["rows"]  # the test episodes and their outcomes differ
+    assert a["selected_step"] == b["selected_step"]
+    assert a["evaluations"] == b["evaluations"]  # every validation result is the same
+    assert a["final_position_error"] == b["final_position_error"]
+
+
+def test_best_without_a_validation_set_is_a_config_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"trainer\.final_policy: best selects on the valid"):
+        make_trainer(compose_tiny("trainer.final_policy=best", "trainer.eval_episodes=0"), tmp_path)
 
 
 def test_last_is_the_default_and_adds_no_keys(tmp_path: Path) -> None:

@@ -23,3 +23,9 @@ obstacles:
   layout_seed: 0               # separate from the training seed
   clearance: 0.5               # m of free space kept around start and target (beyond L)
   explicit: null               # or a list of [x, y, radius] to fix the layout by hand
+task:                          # each episode's layout, start, target (omniexp/env/tasks.py)
+  start: fixed                 # fixed: env.start | random: a free pose each episode
+  target: fixed                # fixed: env.target | random: a free pose, min_target_distance away
+  layout: fixed                # fixed: layout_seed | random: a new layout each episode
+  min_target_distance: 1.0     # m between a random start or target and the other
+  pose_margin: 0.2             # m a random pose keeps from walls and obstacles

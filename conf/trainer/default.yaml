@@ -13,3 +13,11 @@ torch_threads: 1
 progress: true
 eval_images: true
 final_policy: last             # last | best: report the best greedy evaluation's policy (keeps last_*)
+# Evaluation protocol: validation episodes at every evaluation (selection reads only them),
+# test episodes at the end (metrics.json test_*); three seed streams that never overlap.
+eval_episodes: 20
+test_episodes: 100
+eval_seed: 1
+test_seed: 2
+goal_position_tol: 0.02        # m: "within goal" in the *_within_goal_rate figures
+goal_orientation_tol_deg: 1.0  # deg

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -20,6 +21,7 @@ from omniexp.env.rewards import (
     TargetRegionBonus,
 )
 from omniexp.env.states import PoseState, StateDefinition
+from omniexp.env.tasks import Task, TaskDistribution, random_free_pose
 from omniexp.env.terminations import (
     DistanceIncrease,
     OnCollision,
@@ -192,6 +194,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         layout_seed: int = 0,
         clearance: float = DEFAULT_CLEARANCE,
         random_start_prob: float = 0.0,
+        task: TaskDistribution | Mapping[str, Any] | None = None,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -252,6 +255,28 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self._check_free("start", self.start)
         self._check_free("target", self.target)
 
+        self.layout_seed = int(layout_seed)
+        self._configured = Task(
+            start=self.start.copy(),
+            target=self.target.copy(),
+            obstacles=self.world.obstacles,
+            layout_seed=self.layout_seed,
+        )
+        if isinstance(task, TaskDistribution):
+            self.task_distribution = task
+        else:
+            self.task_distribution = TaskDistribution(
+                **dict(task or {}),
+                width=float(width),
+                height=float(height),
+                robot_radius=robot_radius,
+                obstacle_count=int(obstacle_count),
+                diameter_range=(
+                    float(obstacle_diameter_range[0]),
+                    float(obstacle_diameter_range[1]),
+                ),
+            )
+
         self.state_def = state or PoseState()
         self.action_def = action or WheelSpeeds()
         self.rewards = dict(rewards) if rewards is not None else paper_rewards(self.d0)
@@ -304,23 +329,41 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Put the robot at the start pose. ``options`` may set ``start`` / ``target`` poses
-        as (x [m], y [m], theta [deg]) for this and later episodes."""
+        """Start an episode: the configured task, or one drawn from the task distribution
+        (``env.task``) with the env's ``np_random``. ``options`` may set ``start`` /
+        ``target`` poses as (x [m], y [m], theta [deg]) of the configured task (this and later
+        episodes), or give ``task``, a :class:`~omniexp.env.tasks.Task` for this episode only
+        (evaluation episodes); neither draws from ``np_random``."""
         super().reset(seed=seed)
-        if options:
-            for key in ("start", "target"):
-                if key in options:
-                    pose = self._pose_from_config(
-                        key,
-                        options[key],
-                        self.world.width,
-                        self.world.height,
-                        self.world.robot_radius,
-                    )
-                    self._check_free(key, pose)
-                    setattr(self, key, pose)
+        options = options or {}
+        for key in ("start", "target"):
+            if key in options:
+                pose = self._pose_from_config(
+                    key,
+                    options[key],
+                    self.world.width,
+                    self.world.height,
+                    self.world.robot_radius,
+                )
+                self._apply_task(self._configured)
+                self._check_free(key, pose)
+                self._configured = replace(self._configured, **{key: pose})
+        task = options.get("task")
+        exploring = False
+        if task is None and self.task_distribution.randomizes:
+            exploring = bool(
+                self.random_start_prob > 0 and self.np_random.random() < self.random_start_prob
+            )
+            task = self.task_distribution.sample(
+                self.np_random, self._configured, "train", random_start=exploring
+            )
+        self._apply_task(task if task is not None else self._configured)
         x, y, theta = (float(v) for v in self.start)
-        if self.random_start_prob > 0 and self.np_random.random() < self.random_start_prob:
+        if (
+            task is None
+            and self.random_start_prob > 0
+            and self.np_random.random() < self.random_start_prob
+        ):
             x, y, theta = self._random_pose()
         self._set_pose((x, y, theta))
         self._steps = 0
@@ -332,8 +375,28 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             "distance": distance,
             "orientation_error_deg": math.degrees(_wrap(ttheta - theta)),
             "pose": np.array(self._pose),
+            "layout_seed": self.layout_seed,
         }
         return self.state_def.observe_floats(x, y, theta, self._target_floats), info
+
+    def _apply_task(self, task: Task) -> None:
+        """Make ``task``'s layout, start and target the current episode's."""
+        if task.obstacles is not self.world.obstacles:
+            self.world = self.task_distribution.world(task.obstacles)
+            self.state_def.bind(self.world)  # obstacle sensing; the bounds stay the same
+        self.layout_seed = int(task.layout_seed)
+        self.start = np.array(task.start, dtype=float)
+        self.target = task.target
+
+    @property
+    def task(self) -> Task:
+        """The current episode's task."""
+        return Task(self.start.copy(), self.target.copy(), self.world.obstacles, self.layout_seed)
+
+    @property
+    def configured_task(self) -> Task:
+        """The configured task (``env.start``, ``env.target``, ``env.obstacles``)."""
+        return self._configured
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         prev = self._pose
@@ -400,13 +463,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self, margin: float = 0.2, max_tries: int = 1000
     ) -> tuple[float, float, float]:
         """A uniform pose whose disc keeps ``margin`` [m] from walls and obstacles."""
-        r = self.world.robot_radius + margin
-        w, h = self.world.width, self.world.height
-        for _ in range(max_tries):
-            x, y = self.np_random.uniform(r, w - r), self.np_random.uniform(r, h - r)
-            if self.world.obstacle_clearance(np.array([[x, y]]))[0] > margin:
-                return float(x), float(y), float(self.np_random.uniform(-math.pi, math.pi))
-        return tuple(float(v) for v in self.start)  # type: ignore[return-value]
+        pose = random_free_pose(self.world, self.np_random, margin, max_tries)
+        return pose if pose is not None else tuple(float(v) for v in self.start)  # type: ignore[return-value]
 
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue the current episode exactly (for checkpoints)."""
@@ -418,6 +476,10 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             "path": self.path,
             "start": self.start.copy(),
             "target": self.target.copy(),
+            "obstacles": self.world.obstacles.copy(),
+            "layout_seed": self.layout_seed,
+            "configured_start": self._configured.start.copy(),
+            "configured_target": self._configured.target.copy(),
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -428,6 +490,23 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self._region_entered = bool(state["region_entered"])
         path = np.asarray(state["path"], dtype=float).reshape(-1, 3)
         self._path = [(px, py, pt) for px, py, pt in path.tolist()]
+        if "obstacles" in state:
+            self._configured = replace(
+                self._configured,
+                start=np.asarray(state["configured_start"], dtype=float).copy(),
+                target=np.asarray(state["configured_target"], dtype=float).copy(),
+            )
+            obstacles = np.asarray(state["obstacles"], dtype=float).reshape(-1, 3)
+            if np.array_equal(obstacles, self._configured.obstacles):
+                obstacles = self._configured.obstacles
+            self._apply_task(
+                Task(
+                    start=np.asarray(state["start"], dtype=float),
+                    target=np.asarray(state["target"], dtype=float),
+                    obstacles=obstacles,
+                    layout_seed=int(state["layout_seed"]),
+                )
+            )
         self.start = np.asarray(state["start"], dtype=float).copy()
         self.target = np.asarray(state["target"], dtype=float)
         if "np_random" in state:

@@ -39,9 +39,12 @@ class EpisodeResult:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
-def run_episode(env: OmniPoseEnv, policy: Policy) -> EpisodeResult:
-    """Roll out ``policy`` (obs -> action) from the start pose until the episode ends."""
-    obs, info = env.reset()
+def run_episode(
+    env: OmniPoseEnv, policy: Policy, options: dict[str, Any] | None = None
+) -> EpisodeResult:
+    """Roll out ``policy`` (obs -> action) from the start pose until the episode ends;
+    ``options`` go to ``env.reset`` (e.g. ``{"task": task}``)."""
+    obs, info = env.reset(options=options)
     min_distance = info["distance"]
     total, length = 0.0, 0
     wheels: list[np.ndarray] = []

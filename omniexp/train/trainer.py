@@ -20,8 +20,10 @@ from omniexp.agents.noise import GaussianNoise
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.render import episode_figure
+from omniexp.env.tasks import episode_set
 from omniexp.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from omniexp.train.evaluate import EpisodeResult, actor_policy, run_episode
+from omniexp.train.evaluate import EpisodeResult, Policy, actor_policy, run_episode
+from omniexp.train.protocol import SUMMARY_KEYS, Tolerance, run_set, validation_score
 from omniexp.train.selection import selection_score
 from omniexp.train.tblog import RunLogger
 
@@ -42,8 +44,11 @@ class TrainerSettings:
         progress: show a tqdm bar.
         eval_images: log the Figure-3 trajectory image at each evaluation.
         final_policy: ``last`` reports the policy at ``total_steps``; ``best`` reports the
-            policy of the best greedy evaluation on the way (:func:`selection_score`; SB3's
+            policy of the best validation result on the way (:func:`validation_score`; SB3's
             EvalCallback practice), with the last policy's numbers kept as ``last_*``.
+        eval_episodes, test_episodes: sizes of the validation and test sets
+            (omniexp/train/protocol.py); eval_seed, test_seed: their seeds.
+        goal_position_tol [m], goal_orientation_tol_deg [deg]: "within goal".
     """
 
     total_steps: int = 50_000
@@ -56,6 +61,16 @@ class TrainerSettings:
     progress: bool = True
     eval_images: bool = True
     final_policy: str = "last"
+    eval_episodes: int = 20
+    test_episodes: int = 100
+    eval_seed: int = 1
+    test_seed: int = 2
+    goal_position_tol: float = 0.02
+    goal_orientation_tol_deg: float = 1.0
+
+    @property
+    def tolerance(self) -> Tolerance:
+        return Tolerance(self.goal_position_tol, self.goal_orientation_tol_deg)
 
 
 FINAL_POLICIES = ("last", "best")
@@ -65,7 +80,9 @@ LAST_KEYS = ("final_position_error", "orientation_error_deg", "success", "collis
 
 
 class Trainer:
-    """Trains ``agent`` on ``env`` and evaluates it greedily on ``eval_env`` (same layout).
+    """Trains ``agent`` on ``env`` and evaluates it greedily: the paper's episode on
+    ``eval_env`` (the configured start, target and layout), and with a ``protocol_env`` the
+    validation set at every evaluation and the test set at the end (``val_*`` / ``test_*``).
 
     Use: ``try_resume()`` (optional), ``train(logger)`` -> final metrics, then
     ``finish(logger, config, metrics)`` writes HParams and the final checkpoint.
@@ -81,6 +98,7 @@ class Trainer:
         settings: TrainerSettings,
         run_dir: str | Path,
         seed: int,
+        protocol_env: OmniPoseEnv | None = None,
     ) -> None:
         if settings.batch_size > buffer.capacity:
             raise ValueError(
@@ -105,6 +123,19 @@ class Trainer:
         self.obs = np.zeros(0)
         self.wall_time = 0.0
         self.best: dict[str, Any] | None = None  # {step, score, actor}: final_policy=best
+        self.test_rows: list[dict[str, Any]] = []  # the test episodes of the shipped policy
+        self.protocol_env = protocol_env
+        self.validation, self.test = [], []
+        if protocol_env is not None:
+            dist, fixed = protocol_env.task_distribution, protocol_env.configured_task
+            s = settings
+            self.validation = episode_set(dist, fixed, s.eval_seed, s.eval_episodes, "validation")
+            self.test = episode_set(dist, fixed, s.test_seed, s.test_episodes, "test")
+        if settings.final_policy == "best" and not self.validation:
+            raise ValueError(
+                "trainer.final_policy: best selects on the validation set; "
+                "set trainer.eval_episodes >= 1"
+            )
         self.finished = False  # the final evaluation, HParams and checkpoint are written
 
     # -- state ---------------------------------------------------------------------------
@@ -125,6 +156,7 @@ class Trainer:
             "obs": self.obs.copy(),
             "wall_time": self.wall_time,
             "best": self.best,
+            "test_rows": list(self.test_rows),
             "finished": self.finished,
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
@@ -150,6 +182,7 @@ class Trainer:
         self.obs = np.asarray(state["obs"], dtype=np.float32)
         self.wall_time = float(state["wall_time"])
         self.best = state.get("best")
+        self.test_rows = list(state.get("test_rows", []))
         self.finished = bool(state["finished"])
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
@@ -333,10 +366,12 @@ class Trainer:
         self.obs, _ = self.env.reset()
 
     def evaluate(self, logger: RunLogger) -> dict[str, Any]:
-        """One greedy episode on ``eval_env`` (deterministic env and policy: one episode is
-        the evaluation). Touches neither the training env nor any RNG."""
+        """The paper's greedy episode on ``eval_env`` (deterministic env and policy: one
+        episode), and the validation set (``val_*``). Touches neither the training env nor
+        any RNG."""
         result: EpisodeResult = run_episode(self.eval_env, self.agent.act)
         metrics = dict(result.metrics)
+        metrics.update(self._protocol("val", self.agent.act, self.validation)[0])
         with torch.no_grad():
             obs = torch.as_tensor(
                 self.eval_env.state_def.observe(
@@ -369,37 +404,74 @@ class Trainer:
         self._remember_if_best(metrics)
         return metrics
 
+    def _protocol(
+        self, prefix: str, policy: Policy, tasks: list[Any]
+    ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """``policy`` on ``tasks``: the summary as ``<prefix>_<key>`` and the episode rows."""
+        if not tasks or self.protocol_env is None:
+            return {}, []
+        summary, rows = run_set(self.protocol_env, policy, tasks, self.s.tolerance)
+        return {f"{prefix}_{k}": summary[k] for k in SUMMARY_KEYS}, rows
+
     def _remember_if_best(self, metrics: dict[str, Any]) -> None:
         if self.s.final_policy != "best":
             return
-        score = selection_score(metrics)
+        if "val_within_goal_rate" in metrics:
+            summary = {k: metrics[f"val_{k}"] for k in SUMMARY_KEYS}
+            score = validation_score(summary)
+        else:  # a trainer built without a protocol env (tests of the loop itself)
+            score = selection_score(metrics)
         if self.best is None or score < self.best["score"]:
             actor = {k: v.detach().clone() for k, v in self.agent.actor.state_dict().items()}
             self.best = {"step": self.step, "score": score, "actor": actor}
 
     def final_evaluation(self, logger: RunLogger) -> dict[str, Any]:
-        """The evaluation at ``total_steps``; with ``final_policy=best``, then the greedy
-        episode of the best evaluated policy, whose metrics are returned (``selected_step``
-        says which), the last policy's kept as ``last_<key>``."""
+        """The evaluation at ``total_steps``, then the test set (``test_*``) of the shipped
+        policy. With ``final_policy=best`` the shipped policy is the best validated one: its
+        paper episode and test set are returned (``selected_step`` says which policy), the
+        last policy's kept as ``last_<key>`` and ``last_test_*``."""
         last = self.evaluate(logger)
+        last_test, last_rows = self._protocol("test", self.agent.act, self.test)
         if self.s.final_policy != "best" or self.best is None:
+            last.update(last_test)
+            logger.scalars(_test_tags(last_test), self.step)
+            self.last_eval, self.test_rows = last, last_rows
             return last
         actor = copy.deepcopy(self.agent.actor)
         actor.load_state_dict(self.best["actor"])
-        result = run_episode(self.eval_env, actor_policy(actor))
+        policy = actor_policy(actor)
+        result = run_episode(self.eval_env, policy)
         metrics: dict[str, Any] = dict(result.metrics)
         metrics["q_start"] = last["q_start"]
         metrics["selected_step"] = int(self.best["step"])
         metrics.update({f"last_{k}": last[k] for k in LAST_KEYS})
-        numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
+        test, self.test_rows = self._protocol("test", policy, self.test)
+        metrics.update(test)
+        metrics.update({f"last_{k}": v for k, v in last_test.items()})
+        numeric = _numeric(metrics)
         logger.scalars({f"selected/{k}": v for k, v in numeric.items()}, self.step)
+        logger.scalars(_test_tags(test), self.step)
         self.last_eval = metrics
         self.last_path = result.path
         return metrics
 
     def write_evaluations(self, path: str | Path) -> None:
-        """All greedy evaluations so far as JSON lines."""
-        Path(path).write_text("".join(json.dumps(e) + "\n" for e in self.evaluations))
+        """All greedy evaluations so far as JSON lines; the shipped policy's test episodes,
+        one row each, beside them in ``test_episodes.jsonl``."""
+        path = Path(path)
+        path.write_text("".join(json.dumps(e) + "\n" for e in self.evaluations))
+        if self.test_rows:
+            rows = "".join(json.dumps(r) + "\n" for r in self.test_rows)
+            path.with_name("test_episodes.jsonl").write_text(rows)
+
+
+def _numeric(metrics: dict[str, Any]) -> dict[str, float]:
+    return {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
+
+
+def _test_tags(test: dict[str, Any]) -> dict[str, float]:
+    """``test_<key>`` metrics as TensorBoard ``test/<key>`` scalars."""
+    return {f"test/{k.removeprefix('test_')}": v for k, v in _numeric(test).items()}
 
 
 def _nonfinite_tensors(state: Any, prefix: str = "") -> list[str]:

@@ -1,0 +1,46 @@
+# @package _global_
+# One policy for any pose on any layout: every training episode draws a new obstacle layout
+# (the paper's distribution: 4 obstacles, diameters 1.5-2.5 m), a random free start and a
+# random free target pose at least 1 m away. Validation and test episodes come from layouts
+# training never draws (omniexp/env/tasks.py). The learner is experiment=best's (TD3, the
+# goal-relative state with obstacle sensing and fine goal features, log-progress shaping
+# ending on the pose within 0.01 m and 0.5 deg) with a replay buffer and batch sized for a
+# task that changes every episode, and an exploration floor.
+#   python -m omniexp.run experiment=any_pose
+#   python -m omniexp.run -m experiment=any_pose seed=0,1,2,3,4
+defaults:
+  - override /agent: td3
+  - override /state: goal_obstacles
+  - override /reward: shaped
+  - override /termination: pose_reached
+state:
+  normalize: true
+  fine_position_scale: 0.2
+  fine_orientation_scale_deg: 10
+reward:
+  k_logd: 2.0
+  k_logtheta: 1.0
+env:
+  max_episode_steps: 800
+  task:
+    start: random
+    target: random
+    layout: random
+    min_target_distance: 1.0
+agent:
+  gamma: 0.99
+  tau: 0.005
+  actor_lr: 1.0e-3
+  batch_size: 128
+  buffer_size: 300000
+  noise:
+    sigma0: 0.5
+    decay: 0.995
+    sigma_min: 0.05            # keeps exploring after the first ~400 episodes
+trainer:
+  total_steps: 1000000
+  eval_interval: 25000
+  checkpoint_interval: 50000
+  eval_episodes: 20
+  test_episodes: 200
+  final_policy: last

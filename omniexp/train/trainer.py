@@ -369,7 +369,7 @@ class Trainer:
         """The paper's greedy episode on ``eval_env`` (deterministic env and policy: one
         episode), and the validation set (``val_*``). Touches neither the training env nor
         any RNG."""
-        result: EpisodeResult = run_episode(self.eval_env, self.agent.act)
+        result: EpisodeResult = run_episode(self.eval_env, self.agent.act, self._paper_task)
         metrics = dict(result.metrics)
         metrics.update(self._protocol("val", self.agent.act, self.validation)[0])
         with torch.no_grad():
@@ -403,6 +403,12 @@ class Trainer:
         self.evaluations.append({"step": self.step, **numeric})
         self._remember_if_best(metrics)
         return metrics
+
+    @property
+    def _paper_task(self) -> dict[str, Any]:
+        """``reset`` options of the paper's episode: the configured task, whatever the
+        distribution (a randomized one would draw from the eval env's unseeded RNG)."""
+        return {"task": self.eval_env.configured_task}
 
     def _protocol(
         self, prefix: str, policy: Policy, tasks: list[Any]
@@ -440,7 +446,7 @@ class Trainer:
         actor = copy.deepcopy(self.agent.actor)
         actor.load_state_dict(self.best["actor"])
         policy = actor_policy(actor)
-        result = run_episode(self.eval_env, policy)
+        result = run_episode(self.eval_env, policy, self._paper_task)
         metrics: dict[str, Any] = dict(result.metrics)
         metrics["q_start"] = last["q_start"]
         metrics["selected_step"] = int(self.best["step"])

@@ -1,0 +1,131 @@
+"""Task distributions and the evaluation sets drawn from them (omniexp/env/tasks.py)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_trainer import compose_tiny, run_tiny
+
+from omniexp.build import ConfigError, make_env, make_trainer
+from omniexp.env.tasks import LAYOUT_SEEDS, episode_set
+
+RANDOM = ["env.task.start=random", "env.task.target=random", "env.task.layout=random"]
+
+
+def _key(task: Any) -> tuple:
+    return (task.layout_seed, *np.round(task.start, 9), *np.round(task.target, 9))
+
+
+def test_evaluation_sets_are_fixed_by_their_seeds_and_disjoint() -> None:
+    env = make_env(compose_tiny(*RANDOM), evaluation=True)
+    dist, fixed = env.task_distribution, env.configured_task
+    val = episode_set(dist, fixed, 1, 30, "validation")
+    assert [_key(t) for t in val] == [
+        _key(t) for t in episode_set(dist, fixed, 1, 30, "validation")
+    ]
+    assert [_key(t) for t in val] != [
+        _key(t) for t in episode_set(dist, fixed, 3, 30, "validation")
+    ]
+    test = episode_set(dist, fixed, 1, 30, "test")  # the same seed, another stream
+    assert not {_key(t) for t in val} & {_key(t) for t in test}
+    for tasks, split in ((val, "validation"), (test, "test")):
+        low, high = LAYOUT_SEEDS[split]
+        assert all(low <= t.layout_seed < high for t in tasks)
+    for t in val + test:  # free poses, far enough apart
+        world = dist.world(t.obstacles)
+        for pose in (t.start, t.target):
+            assert world.obstacle_clearance(pose[None, :2])[0] > dist.pose_margin
+            assert not world.out_of_map(pose[None, :2])[0]
+        assert math.dist(t.start[:2], t.target[:2]) >= dist.min_target_distance
+
+
+def test_the_paper_task_is_evaluated_from_random_starts_on_its_own_layout() -> None:
+    env = make_env(compose_tiny(), evaluation=True)
+    dist, fixed = env.task_distribution, env.configured_task
+    tasks = episode_set(dist, fixed, 1, 10, "validation")
+    assert all(t.obstacles is fixed.obstacles and t.layout_seed == 0 for t in tasks)
+    assert all(np.array_equal(t.target, fixed.target) for t in tasks)
+    assert len({tuple(t.start) for t in tasks}) == 10
+    assert not any(np.array_equal(t.start, fixed.start) for t in tasks)
+
+
+def test_training_episodes_draw_layouts_from_the_training_range_only() -> None:
+    env = make_env(compose_tiny(*RANDOM))
+    env.reset(seed=5)
+    seen, sensed = set(), []
+    for _ in range(40):
+        obs, info = env.reset()
+        seen.add(info["layout_seed"])
+        assert env.world.obstacles.shape == (4, 3)
+        sensed.append(obs[-6:].copy())  # the two nearest obstacles: they change with the layout
+    low, high = LAYOUT_SEEDS["train"]
+    assert len(seen) == 40 and all(low <= s < high for s in seen)
+    assert len({tuple(s) for s in sensed}) > 1
+
+
+def test_a_fixed_task_draws_nothing_new() -> None:
+    """The default task is the paper's: every reset gives the configured start and layout."""
+    env = make_env(compose_tiny())
+    first, _ = env.reset(seed=0)
+    obstacles = env.world.obstacles
+    for _ in range(3):
+        obs, _ = env.reset()
+        np.testing.assert_array_equal(obs, first)
+        assert env.world.obstacles is obstacles
+
+
+@pytest.mark.parametrize(
+    ("override", "match"),
+    [
+        ("env.task.min_target_distance=100", r"env\.task\.min_target_distance: must be in \[0, "),
+        ("env.task.layout=sometimes", r"env\.task\.layout: must be one of fixed, random"),
+        ("env.task.pose_margin=4.0", r"env\.task\.start: no free pose"),
+    ],
+)
+def test_impossible_task_settings_are_one_line_config_errors(
+    override: str, match: str, tmp_path: Path
+) -> None:
+    with pytest.raises(ConfigError, match=match) as info:
+        make_trainer(compose_tiny(*RANDOM, override), tmp_path)
+    assert "\n" not in str(info.value)
+
+
+class _Killed(Exception):
+    pass
+
+
+def test_randomized_tasks_resume_bit_for_bit(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from omniexp.train.trainer import Trainer
+
+    overrides = [*RANDOM, "trainer.checkpoint_interval=50", "trainer.test_episodes=20"]
+    want = run_tiny(tmp_path / "whole", *overrides)
+    save = Trainer.save
+
+    def save_then_die(self: Trainer, logger: Any = None) -> None:
+        save(self, logger)
+        if self.step == 250:  # mid-episode (100-step episodes end earlier or at 100, 200, ...)
+            raise _Killed
+
+    monkeypatch.setattr(Trainer, "save", save_then_die)
+    with pytest.raises(_Killed):
+        run_tiny(tmp_path / "cut", *overrides)
+    monkeypatch.setattr(Trainer, "save", save)
+    got = run_tiny(tmp_path / "cut", *overrides, "trainer.resume=true")
+    unstable = {"wall_time_s", "steps_per_second", "resumed", "code_version"}
+    assert {k: v for k, v in got.items() if k not in unstable} == {
+        k: v for k, v in want.items() if k not in unstable
+    }
+    for name in ("evaluations.jsonl", "test_episodes.jsonl"):
+        assert (tmp_path / "cut" / name).read_text() == (tmp_path / "whole" / name).read_text()
+    rows = [
+        json.loads(r) for r in (tmp_path / "whole/test_episodes.jsonl").read_text().splitlines()
+    ]
+    low, high = LAYOUT_SEEDS["test"]
+    assert len(rows) == 20 and all(low <= r["layout_seed"] < high for r in rows)

@@ -1,4 +1,6 @@
-"""A trained policy from start poses it was not evaluated from.
+"""A trained policy from start poses it was not evaluated from (superseded by
+``python -m omniexp.evaluate``, which runs the test protocol; kept for the commands of
+docs/results.md that use it).
 
 ``python -m omniexp.robustness <run dir> [<run dir> ...] [--starts N] [--policy best|last]``
 rebuilds each run's env and agent from its ``resolved_config.yaml`` and ``checkpoints/last.pt``
@@ -25,33 +27,16 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from omniexp.build import ConfigError, make_agent, make_env
+from omniexp.build import ConfigError, make_env
 from omniexp.config import register_resolvers
+from omniexp.evaluate import load_policy
 from omniexp.runfiles import config_file
-from omniexp.train.checkpoint import CheckpointError, load_checkpoint
-from omniexp.train.evaluate import Policy, actor_policy, run_episode
+from omniexp.train.checkpoint import CheckpointError
+from omniexp.train.evaluate import run_episode
 
 POLICIES = ("best", "last")
 #: "within goal": the precision targets of docs/results.md (m, deg).
 GOAL_POSITION, GOAL_ORIENTATION_DEG = 0.02, 1.0
-
-
-def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str) -> Policy:
-    """The run's actor as obs (obs_dim,) -> action (act_dim,) in [-1, 1]; ``best`` needs a
-    ``trainer.final_policy=best`` checkpoint."""
-    state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
-    agent = make_agent(cfg, obs_dim, act_dim)
-    agent.load_state_dict(state["agent"])
-    actor = agent.actor
-    if which == "best":
-        best = state.get("best")
-        if not best:
-            raise CheckpointError(
-                f"checkpoint {run_dir / 'checkpoints' / 'last.pt'}: no best policy "
-                "(the run used trainer.final_policy=last; pass --policy last)"
-            )
-        actor.load_state_dict(best["actor"])
-    return actor_policy(actor)
 
 
 def robustness(run_dir: Path, starts: int, which: str, seed: int) -> dict[str, Any]:

@@ -112,6 +112,7 @@ class ReferenceController:
         self.influence = _positive("influence", influence)
         self.k_repulse = _non_negative("k_repulse", k_repulse)
         self.k_tangent = _non_negative("k_tangent", k_tangent)
+        self._world = base.world
         self._groups = self._group_obstacles()
         self._side: dict[int, float] = {}
 
@@ -191,6 +192,8 @@ class ReferenceController:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Normalised wheel-speed action in [-1, 1]^3, float32 (``obs`` is not used)."""
         env = self.env
+        if env.world is not self._world:  # a new episode's layout (randomized tasks)
+            self._world, self._groups, self._side = env.world, self._group_obstacles(), {}
         vx, vy = self.velocity()
         theta = float(env.pose[2])
         c, s = math.cos(theta), math.sin(theta)

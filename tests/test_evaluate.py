@@ -1,0 +1,89 @@
+"""``python -m omniexp.evaluate``: the test protocol from outside a run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from test_trainer import run_tiny
+
+from omniexp.env.tasks import LAYOUT_SEEDS
+from omniexp.evaluate import main
+from omniexp.train.protocol import SUMMARY_KEYS
+
+RANDOM = ["env.task.start=random", "env.task.target=random", "env.task.layout=random"]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    run_dir = tmp_path_factory.mktemp("run")
+    metrics = run_tiny(run_dir, *RANDOM, "trainer.final_policy=best", "trainer.test_episodes=30")
+    return run_dir, metrics
+
+
+def test_reproduces_the_runs_own_test_figures(
+    run: tuple[Path, dict], capsys: pytest.CaptureFixture[str]
+) -> None:
+    run_dir, metrics = run
+    assert main([str(run_dir)]) == 0
+    record = json.loads((run_dir / "evaluation.json").read_text())
+    assert record["policy"] == "best"  # the run's shipped policy
+    assert record["summary"] == {k: metrics[f"test_{k}"] for k in SUMMARY_KEYS}
+    rows = [json.loads(r) for r in (run_dir / "test_episodes.jsonl").read_text().splitlines()]
+    assert record["episodes"] == rows
+    assert main([str(run_dir), "--policy", "last", "--out", str(run_dir / "last.json")]) == 0
+    last = json.loads((run_dir / "last.json").read_text())["summary"]
+    assert last == {k: metrics[f"last_test_{k}"] for k in SUMMARY_KEYS}
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1].startswith("| mean over 1 runs |")
+
+
+def test_the_reference_controller_runs_the_same_episodes_into_its_own_file(
+    run: tuple[Path, dict],
+) -> None:
+    run_dir, _ = run
+    assert main([str(run_dir), "--episodes", "6"]) == 0
+    assert main([str(run_dir), "--episodes", "6", "--controller", "reference"]) == 0
+    policy = json.loads((run_dir / "evaluation.json").read_text())
+    floor = json.loads((run_dir / "evaluation_reference.json").read_text())
+    tasks = [{k: e[k] for k in ("layout_seed", "start", "target")} for e in policy["episodes"]]
+    assert tasks == [
+        {k: e[k] for k in ("layout_seed", "start", "target")} for e in floor["episodes"]
+    ]
+    assert floor["policy"] == "reference"
+    # 100-step tiny episodes are too short to arrive; the floor heads there without crashing
+    assert floor["summary"]["collision_rate"] == floor["summary"]["out_of_map_rate"] == 0
+    median = "position_error_median"
+    assert floor["summary"][median] < policy["summary"][median]
+
+
+def test_layouts_spread_the_episodes_evenly(run: tuple[Path, dict], tmp_path: Path) -> None:
+    run_dir, _ = run
+    out = tmp_path / "e.json"
+    args = [str(run_dir), "--episodes", "6", "--layouts", "500:503", "--seed", "9"]
+    assert main([*args, "--out", str(out)]) == 0
+    episodes = json.loads(out.read_text())["episodes"]
+    assert [e["layout_seed"] for e in episodes] == [500, 501, 502, 500, 501, 502]
+    low, _ = LAYOUT_SEEDS["test"]
+    assert main([*args, "--out", str(tmp_path / "again.json")]) == 0
+    assert json.loads((tmp_path / "again.json").read_text())["episodes"] == episodes
+    assert all(e["layout_seed"] < low for e in episodes)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--layouts", "5"], "error: --layouts: need A:B"),
+        (["--layouts", "9:3"], "--layouts: need 0 <= A < B"),
+        (["--policy", "worst"], "error: --policy: must be one of best, last"),
+        (["--episodes", "0"], "error: --episodes: must be >= 1"),
+        (["--controller", "pid"], "error: --controller: must be reference"),
+    ],
+)
+def test_bad_arguments_are_one_line_errors(
+    run: tuple[Path, dict], capsys: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
+    assert main([str(run[0]), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]

@@ -38,7 +38,7 @@ agent:
     decay: 0.995
     sigma_min: 0.05            # keeps exploring after the first ~400 episodes
 trainer:
-  total_steps: 1000000
+  total_steps: 500000
   eval_interval: 25000
   checkpoint_interval: 50000
   eval_episodes: 20

@@ -2,9 +2,10 @@
 
 Per env step: one batched forward for all members' greedy actions, each member's own noise
 and env step (its own RNG, buffer and env, in the order ``Trainer.train`` uses them), one
-batched learner update for all members, then each member's episode ends, logs, evaluations and
-checkpoints through its own :class:`~omniexp.train.trainer.Trainer` and logger. A member whose
-numbers blow up fails alone (its status.json says why); the others go on.
+batched learner update for all members, then each member's episode end, logs, evaluations and
+checkpoints through its own :class:`~omniexp.train.trainer.Trainer`'s step core (``record``,
+``end_episode``, ``after_step``) and logger: only acting and learning are batched here. A
+member whose numbers blow up fails alone (its status.json says why); the others go on.
 
 Timing: every member advances one step per population step, so each member's ``wall_time``,
 ``charts/sps`` and ``steps_per_second`` are the population's.
@@ -15,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -22,7 +24,7 @@ import numpy as np
 from omniexp.agents.ddpg import NonFiniteError
 from omniexp.population.learner import PopulationDDPG
 from omniexp.population.member import Member
-from omniexp.train.trainer import TrainerSettings
+from omniexp.train.trainer import StepRate, TrainerSettings
 
 #: Loop settings every member must share (they step and learn in lockstep).
 LOCKSTEP = (
@@ -69,7 +71,7 @@ class PopulationTrainer:
             return None
 
     def _actions(self, active: list[tuple[int, Member]]) -> np.ndarray:
-        """Every member's action (K, act_dim) float32, computed as ``Trainer._select_action``
+        """Every member's action (K, act_dim) float32, computed as ``Trainer.select_action``
         computes it (the same RNG draws; greedy + noise, clipped, in float64, then float32:
         elementwise, so all members at once give the same numbers); an inactive member's is
         zero (its weights may be NaN: it stays still, it no longer counts)."""
@@ -109,7 +111,7 @@ class PopulationTrainer:
                 m.fail(
                     NonFiniteError(
                         f"non-finite learner statistics at update {self.learner.updates}: "
-                        f"{st} at env step {self.step}; {m.trainer._kept()} (try a smaller "
+                        f"{st} at env step {self.step}; {m.trainer.kept_message()} (try a smaller "
                         "agent.critic_lr / agent.actor_lr or set agent.grad_clip)"
                     )
                 )
@@ -118,15 +120,10 @@ class PopulationTrainer:
     def train(self) -> list[dict[str, Any] | None]:
         """Run until ``total_steps`` (continuing if called again after raising it); returns
         each member's final greedy evaluation, ``None`` for a failed member."""
-        if self.step == 0:
-            for m in self.members:
-                t = m.trainer
-                t.obs, _ = t.env.reset(seed=t.seed)
-                t.noise.reset()
         for m in self.members:
-            m.trainer.finished = False
+            m.trainer.begin()
         start = time.perf_counter() - self.members[0].trainer.wall_time
-        steps_at_log, time_at_log = self.step, start
+        rate = StepRate(self.step)
         s = self.s
         while self.step < s.total_steps:
             active = self._active()
@@ -135,46 +132,23 @@ class PopulationTrainer:
             actions = self._actions(active)
             ends: dict[int, dict[str, Any]] = {}
             for i, m in active:
-                t = m.trainer
-                step = self._guard(m, t.env.step, actions[i])
+                step = self._guard(m, m.trainer.env.step, actions[i])
                 if step is None:
                     continue
-                next_obs, reward, terminated, truncated, info = step
-                t.buffer.add(t.obs, actions[i], reward, next_obs, terminated)
-                t.obs = next_obs
-                t.step += 1
-                t.noise.schedule.on_step()
-                t.episode_return += reward
-                for name, value in info["reward_terms"].items():
-                    t.episode_terms[name] = t.episode_terms.get(name, 0.0) + value
-                if terminated or truncated:
-                    ends[i] = info
+                ended = m.trainer.record(actions[i], step)
+                if ended is not None:
+                    ends[i] = ended
             self.step += 1
             active = self._active()
-            if (
-                active
-                and self.step > s.learning_starts
-                and len(active[0][1].trainer.buffer) >= s.batch_size
-            ):
+            if active and active[0][1].trainer.learning_due():
                 self._learn(active)
             for i, m in self._active():
                 if i in ends:
-                    self._guard(m, m.trainer._end_episode, m.logger, ends[i])
-            if s.log_interval > 0 and self.step % s.log_interval == 0:
-                now = time.perf_counter()
-                sps = (self.step - steps_at_log) / max(now - time_at_log, 1e-9)
-                steps_at_log, time_at_log = self.step, now
-                for _, m in self._active():
-                    self._guard(m, self._log, m, sps)
-            due_eval = s.eval_interval > 0 and self.step % s.eval_interval == 0
-            if due_eval and self.step < s.total_steps:
-                for _, m in self._active():
-                    self._guard(m, m.trainer.evaluate, m.logger)
-            due_ckpt = s.checkpoint_interval > 0 and self.step % s.checkpoint_interval == 0
-            if due_ckpt and self.step < s.total_steps:
-                for _, m in self._active():
-                    m.trainer.wall_time = time.perf_counter() - start
-                    self._guard(m, self._save, m)
+                    self._guard(m, m.trainer.end_episode, m.logger, ends[i])
+            log_due = s.log_interval > 0 and self.step % s.log_interval == 0
+            sps = rate.tick(self.step) if log_due else 0.0
+            for _, m in self._active():
+                self._guard(m, m.trainer.after_step, m.logger, sps, start, partial(self._save, m))
         finals: list[dict[str, Any] | None] = [None] * len(self.members)
         for i, m in self._active():
             finals[i] = self._guard(m, m.trainer.final_evaluation, m.logger)
@@ -182,12 +156,6 @@ class PopulationTrainer:
         for m in self.members:
             m.trainer.wall_time = wall
         return finals
-
-    @staticmethod
-    def _log(m: Member, sps: float) -> None:
-        t = m.trainer
-        m.logger.scalars({f"losses/{k}": v for k, v in t.learner_stats.items()}, t.step)
-        m.logger.scalars({"charts/sps": sps, "charts/noise_sigma": t.noise.schedule.sigma}, t.step)
 
     @staticmethod
     def _save(m: Member) -> None:

@@ -7,6 +7,7 @@ import json
 import math
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -201,7 +202,7 @@ class Trainer:
         if bad:
             raise NonFiniteError(
                 f"non-finite values in {', '.join(bad[:4])} at env step {self.step}; "
-                f"not checkpointed, {self._kept()}"
+                f"not checkpointed, {self.kept_message()}"
             )
         if logger is not None:
             logger.flush()
@@ -238,14 +239,26 @@ class Trainer:
         run hides everything an earlier attempt in the same directory logged."""
         return self.step + 1 if self.step > 0 else 0
 
-    def _kept(self) -> str:
+    def kept_message(self) -> str:
+        """Which checkpoint survives a failure (for error messages)."""
         if self.ckpt_path.exists():
             return f"last good checkpoint kept: {self.ckpt_path}"
         return "no checkpoint written yet"
 
-    # -- loop ----------------------------------------------------------------------------
+    # -- the step core: what every training loop (single, population) does per env step ----
 
-    def _select_action(self) -> np.ndarray:
+    def begin(self) -> None:
+        """Before the first step of :meth:`train` (or of a population's loop): a fresh run's
+        first reset; a run continued below ``total_steps`` is not finished any more."""
+        if self.step == 0:
+            self.obs, _ = self.env.reset(seed=self.seed)
+            self.noise.reset()
+        if self.step < self.s.total_steps:
+            self.finished = False
+
+    def select_action(self) -> np.ndarray:
+        """The exploring action (act_dim,) float32: uniform before ``learning_starts``, then
+        greedy + noise, clipped to [-1, 1]."""
         shape = self.env.action_space.shape
         assert shape is not None
         if self.step < self.s.learning_starts:
@@ -253,10 +266,30 @@ class Trainer:
         action = self.agent.act(self.obs) + self.noise.sample(self.rng)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
-    def _due(self, interval: int) -> bool:
+    def record(
+        self, action: np.ndarray, step: tuple[np.ndarray, float, bool, bool, dict[str, Any]]
+    ) -> dict[str, Any] | None:
+        """Store one env step's transition and count it; returns its ``info`` if the episode
+        ended (call :meth:`end_episode` after learning), else ``None``."""
+        next_obs, reward, terminated, truncated, info = step
+        # Only a real termination masks the bootstrap; truncation is stored as non-terminal.
+        self.buffer.add(self.obs, action, reward, next_obs, terminated)
+        self.obs = next_obs
+        self.step += 1
+        self.noise.schedule.on_step()
+        self.episode_return += reward
+        for name, value in info["reward_terms"].items():
+            self.episode_terms[name] = self.episode_terms.get(name, 0.0) + value
+        return info if terminated or truncated else None
+
+    def learning_due(self) -> bool:
+        return self.step > self.s.learning_starts and len(self.buffer) >= self.s.batch_size
+
+    def due(self, interval: int) -> bool:
         return interval > 0 and self.step % interval == 0
 
-    def _learn(self) -> None:
+    def learn(self) -> None:
+        """``updates_per_step`` updates on minibatches drawn with the trainer's RNG."""
         try:
             for _ in range(self.s.updates_per_step):
                 self.learner_stats = self.agent.update(
@@ -264,9 +297,38 @@ class Trainer:
                 )
         except NonFiniteError as exc:
             raise NonFiniteError(
-                f"{exc} at env step {self.step}; {self._kept()} "
+                f"{exc} at env step {self.step}; {self.kept_message()} "
                 "(try a smaller agent.critic_lr / agent.actor_lr or set agent.grad_clip)"
             ) from exc
+
+    def after_step(
+        self,
+        logger: RunLogger,
+        sps: float,
+        started: float,
+        save: Callable[[], None] | None = None,
+    ) -> None:
+        """What is due after a step: training scalars (``sps``: env steps/s since the last
+        log), an evaluation, a checkpoint (``save``, default :meth:`save`; ``started``: the
+        ``perf_counter`` the wall time counts from). None at ``total_steps``: the final
+        evaluation and checkpoint follow."""
+        if self.due(self.s.log_interval):
+            logger.scalars({f"losses/{k}": v for k, v in self.learner_stats.items()}, self.step)
+            logger.scalars(
+                {"charts/sps": sps, "charts/noise_sigma": self.noise.schedule.sigma}, self.step
+            )
+        if self.step >= self.s.total_steps:
+            return
+        if self.due(self.s.eval_interval):
+            self.evaluate(logger)
+        if self.due(self.s.checkpoint_interval):
+            self.wall_time = time.perf_counter() - started
+            if save is None:
+                self.save(logger)
+            else:
+                save()
+
+    # -- loop ----------------------------------------------------------------------------
 
     def train(self, logger: RunLogger) -> dict[str, Any]:
         """Run until ``total_steps``; returns the final greedy evaluation's metrics.
@@ -274,11 +336,7 @@ class Trainer:
         A run resumed from its final checkpoint is not evaluated again: its final
         evaluation is already logged and kept in the checkpoint.
         """
-        if self.step == 0:
-            self.obs, _ = self.env.reset(seed=self.seed)
-            self.noise.reset()
-        if self.step < self.s.total_steps:
-            self.finished = False
+        self.begin()
         start = time.perf_counter() - self.wall_time
         bar = tqdm(
             total=self.s.total_steps,
@@ -288,39 +346,18 @@ class Trainer:
             dynamic_ncols=True,
             mininterval=1.0,
         )
-        steps_at_log, time_at_log = self.step, time.perf_counter()
+        rate = StepRate(self.step)
         while self.step < self.s.total_steps:
-            action = self._select_action()
-            next_obs, reward, terminated, truncated, info = self.env.step(action)
-            # Only a real termination masks the bootstrap; truncation is stored as non-terminal.
-            self.buffer.add(self.obs, action, reward, next_obs, terminated)
-            self.obs = next_obs
-            self.step += 1
-            self.noise.schedule.on_step()
-            self.episode_return += reward
-            for name, value in info["reward_terms"].items():
-                self.episode_terms[name] = self.episode_terms.get(name, 0.0) + value
-
-            if self.step > self.s.learning_starts and len(self.buffer) >= self.s.batch_size:
-                self._learn()
-
-            if terminated or truncated:
-                self._end_episode(logger, info)
-
-            if self._due(self.s.log_interval):
-                now = time.perf_counter()
-                sps = (self.step - steps_at_log) / max(now - time_at_log, 1e-9)
-                steps_at_log, time_at_log = self.step, now
-                logger.scalars({f"losses/{k}": v for k, v in self.learner_stats.items()}, self.step)
-                logger.scalars(
-                    {"charts/sps": sps, "charts/noise_sigma": self.noise.schedule.sigma}, self.step
-                )
+            action = self.select_action()
+            ended = self.record(action, self.env.step(action))
+            if self.learning_due():
+                self.learn()
+            if ended is not None:
+                self.end_episode(logger, ended)
+            sps = rate.tick(self.step) if self.due(self.s.log_interval) else 0.0
+            self.after_step(logger, sps, start)
+            if self.due(self.s.log_interval):
                 bar.set_postfix(self._postfix(sps), refresh=False)
-            if self._due(self.s.eval_interval) and self.step < self.s.total_steps:
-                self.evaluate(logger)
-            if self._due(self.s.checkpoint_interval) and self.step < self.s.total_steps:
-                self.wall_time = time.perf_counter() - start
-                self.save(logger)
             bar.update(1)
         bar.close()
         if self.finished:
@@ -347,7 +384,8 @@ class Trainer:
             post["ori_err"] = f"{self.last_eval['orientation_error_deg']:.1f}"
         return post
 
-    def _end_episode(self, logger: RunLogger, info: dict[str, Any]) -> None:
+    def end_episode(self, logger: RunLogger, info: dict[str, Any]) -> None:
+        """Log the finished episode, advance the noise schedule, reset the env."""
         self.episode += 1
         self.last_episode = {
             "return": self.episode_return,
@@ -381,7 +419,7 @@ class Trainer:
             q0 = float(self.agent.critic(obs[None], self.agent.actor(obs[None]))[0, 0])
         if not math.isfinite(q0):
             raise NonFiniteError(
-                f"non-finite Q value at env step {self.step}: {q0}; {self._kept()}"
+                f"non-finite Q value at env step {self.step}: {q0}; {self.kept_message()}"
             )
         metrics["q_start"] = q0
         numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
@@ -469,6 +507,19 @@ class Trainer:
         if self.test_rows:
             rows = "".join(json.dumps(r) + "\n" for r in self.test_rows)
             path.with_name("test_episodes.jsonl").write_text(rows)
+
+
+class StepRate:
+    """Env steps per second between successive :meth:`tick` calls (``charts/sps``)."""
+
+    def __init__(self, step: int) -> None:
+        self.step, self.time = step, time.perf_counter()
+
+    def tick(self, step: int) -> float:
+        now = time.perf_counter()
+        rate = (step - self.step) / max(now - self.time, 1e-9)
+        self.step, self.time = step, now
+        return rate
 
 
 def _numeric(metrics: dict[str, Any]) -> dict[str, float]:

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from omniexp.agents.manual import FlatAdam, FlatParams, ManualStorage, MLPKernel, scalar
+from omniexp.agents.kernels import scalar
+from omniexp.agents.manual import FlatAdam, FlatParams, ManualStorage, MLPKernel
 from omniexp.agents.networks import Actor, Critic
 from omniexp.agents.replay import Batch
 

@@ -15,14 +15,12 @@ then run as a handful of elementwise ops over the whole vector.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from torch import Tensor, nn
 
-aten = torch.ops.aten
+from omniexp.agents.kernels import ACTIVATIONS, Activation, AdamArithmetic, AdamStorage
 
 
 class FlatParams:
@@ -53,61 +51,6 @@ class FlatParams:
         self.params = params
 
 
-Activation = tuple[Callable[[Tensor], Tensor], Callable[[Tensor, Any, Tensor], Tensor]]
-
-
-def _identity_backward(grad: Tensor, z: Tensor, h: Tensor) -> Tensor:
-    return grad
-
-
-#: forward f(z) -> h and backward (grad_h, z, h) -> grad_z, as autograd computes them.
-ACTIVATIONS: dict[type[nn.Module], Activation] = {
-    nn.Tanh: (torch.tanh, lambda g, z, h: aten.tanh_backward.default(g, h)),
-    nn.ReLU: (torch.relu, lambda g, z, h: aten.threshold_backward.default(g, h, 0)),
-    nn.ELU: (
-        nn.functional.elu,
-        lambda g, z, h: aten.elu_backward.default(g, 1.0, 1, 1, False, z),
-    ),
-    nn.SiLU: (nn.functional.silu, lambda g, z, h: aten.silu_backward.default(g, z)),
-    nn.Identity: (lambda z: z, _identity_backward),
-}
-
-
-#: In-place forms of activations whose backward needs only the output h (not z): the
-#: pre-activation buffer is overwritten, one allocation fewer per layer, same numbers.
-IN_PLACE: dict[Callable[[Tensor], Tensor], Callable[[Tensor], Tensor]] = {
-    torch.tanh: torch.tanh_,
-    torch.relu: torch.relu_,
-}
-
-# The same backward kernels, writing into a preallocated ``out`` (their ``grad_input``
-# overloads; the raw C++ ops, without the Python dispatch wrapper).
-_tanh_bw = aten.tanh_backward.grad_input._op
-_threshold_bw = aten.threshold_backward.grad_input._op
-_elu_bw = aten.elu_backward.grad_input._op
-_silu_bw = aten.silu_backward.grad_input._op
-
-#: backward into ``out``: (grad_h, z, h, out) -> out, per activation (not Identity).
-BACKWARD_INTO: dict[type[nn.Module], Callable[[Tensor, Tensor, Tensor, Tensor], Tensor]] = {
-    nn.Tanh: lambda g, z, h, out: _tanh_bw(g, h, grad_input=out),
-    nn.ReLU: lambda g, z, h, out: _threshold_bw(g, h, 0, grad_input=out),
-    nn.ELU: lambda g, z, h, out: _elu_bw(g, 1.0, 1, 1, False, z, grad_input=out),
-    nn.SiLU: lambda g, z, h, out: _silu_bw(g, z, grad_input=out),
-}
-
-
-def activate(act: Activation, z: Tensor) -> tuple[Tensor | None, Tensor]:
-    """(z or None if no longer needed, h = f(z)); ``z`` may be overwritten."""
-    in_place = IN_PLACE.get(act[0])
-    if in_place is not None:
-        return None, in_place(z)
-    return z, act[0](z)
-
-
-# How a layer's activation runs in the kernel's fast path.
-_IDENTITY, _IN_PLACE, _TANH, _OTHER = range(4)
-
-
 @dataclass
 class _Layer:
     weight: Tensor  # (out, in), a view into FlatParams.data
@@ -115,9 +58,6 @@ class _Layer:
     grad_weight: Tensor
     grad_bias: Tensor
     act: Activation
-    kind: int = _OTHER
-    forward_in_place: Callable[[Tensor], Tensor] | None = None
-    backward_into: Callable[[Tensor, Tensor, Tensor, Tensor], Tensor] | None = None
 
     def __post_init__(self) -> None:
         self.weight_t = self.weight.t()  # (in, out), the same storage
@@ -163,29 +103,17 @@ class MLPKernel:
             raise ValueError("manual backend: expected Linear, activation pairs")
         self.layers: list[_Layer] = []
         for lin, act in zip(mods[::2], mods[1::2], strict=True):
-            kind = type(act)
-            if kind not in ACTIVATIONS:
-                raise ValueError(f"manual backend: unsupported activation {kind.__name__}")
+            if type(act) not in ACTIVATIONS:
+                raise ValueError(f"manual backend: unsupported activation {type(act).__name__}")
             assert isinstance(lin, nn.Linear) and lin.bias is not None
             assert lin.weight.grad is not None and lin.bias.grad is not None
-            fn = ACTIVATIONS[kind]
-            in_place = IN_PLACE.get(fn[0])
-            if kind is nn.Identity:
-                code = _IDENTITY
-            elif kind is nn.Tanh:
-                code = _TANH
-            else:
-                code = _IN_PLACE if in_place is not None else _OTHER
             self.layers.append(
                 _Layer(
                     lin.weight.detach(),
                     lin.bias.detach(),
                     lin.weight.grad,
                     lin.bias.grad,
-                    fn,
-                    code,
-                    in_place,
-                    BACKWARD_INTO.get(kind),
+                    ACTIVATIONS[type(act)],
                 )
             )
         self._workspaces: dict[int, Workspace] = {}
@@ -208,26 +136,11 @@ class MLPKernel:
         addmm = torch.addmm
         for i, layer in enumerate(self.layers):
             ws.x[i] = x
-            z = addmm(layer.bias, x, layer.weight_t, out=ws.z[i])
-            kind = layer.kind
-            if kind == _TANH:
-                x = z.tanh_()
-            elif kind == _IN_PLACE:
-                x = layer.forward_in_place(z)  # type: ignore[misc]
-            elif kind == _IDENTITY:
-                x = z
-            else:
-                x = layer.act[0](z)
+            x = layer.act.forward(addmm(layer.bias, x, layer.weight_t, out=ws.z[i]))
             ws.h[i] = x
         return x
 
-    def backward(
-        self,
-        grad: Tensor,
-        *,
-        params: bool = True,
-        inputs: bool = False,
-    ) -> Tensor | None:
+    def backward(self, grad: Tensor, *, params: bool = True, inputs: bool = False) -> Tensor | None:
         """Back-propagate ``grad`` (B, out) through the last :meth:`forward` at batch size B
         (``grad`` may be the workspace's ``d[-1]``: then no transpose is taken). With
         ``params``, writes dL/dW and dL/db into the ``.grad`` views (overwriting them); with
@@ -236,12 +149,8 @@ class MLPKernel:
         mm, tsum = torch.mm, torch.sum
         for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
-            kind = layer.kind
             d = ws.d[i]
-            if kind == _TANH:
-                grad = _tanh_bw(grad, ws.h[i], grad_input=d)  # in place when grad is d
-            elif kind != _IDENTITY:
-                grad = layer.backward_into(grad, ws.z[i], ws.h[i], d)  # type: ignore[misc]
+            grad = layer.act.grad(grad, ws.z[i], ws.h[i], d)
             if params:
                 mm(ws.dt[i] if grad is d else grad.t(), ws.x[i], out=layer.grad_weight)
                 tsum(grad, 0, out=layer.grad_bias)
@@ -250,33 +159,6 @@ class MLPKernel:
             elif inputs:
                 grad = mm(grad, layer.weight, out=ws.gin)
         return grad if inputs else None
-
-
-def scalar(value: float) -> Tensor:
-    """``value`` as a 0-dim float32 tensor. An elementwise op with a Python number first
-    converts it to a float32 tensor (three more aten calls); with this tensor it does not,
-    and computes the same numbers (the same float32 value, the same kernel)."""
-    with torch.inference_mode(False):
-        return torch.tensor(value, dtype=torch.float32)
-
-
-def adam_denominator(
-    exp_avg_sq: Tensor, bias_correction2: float, eps: float, out: Tensor
-) -> Tensor:
-    """``(exp_avg_sq.sqrt() / bias_correction2**0.5).add_(eps)`` as torch's Adam computes it,
-    into the reused buffer ``out`` (same kernels, no new allocations)."""
-    torch.sqrt(exp_avg_sq, out=out)
-    return out.div_(bias_correction2**0.5).add_(eps)
-
-
-@dataclass
-class AdamStorage:
-    """Flat Adam state: moments ``exp_avg``, ``exp_avg_sq`` (P,) and per-parameter step
-    counts ``steps`` (number of parameter tensors,)."""
-
-    exp_avg: Tensor
-    exp_avg_sq: Tensor
-    steps: Tensor
 
 
 class FlatAdam:
@@ -312,30 +194,19 @@ class FlatAdam:
         self.exp_avg, self.exp_avg_sq = self.storage.exp_avg, self.storage.exp_avg_sq
         n = flat.data.numel()
         self._denom = torch.empty(n) if scratch is None else scratch[:n]
-        self._one = scalar(1.0)
-        self._consts: dict[float, Tensor] = {}  # beta2, eps as 0-dim tensors
-        self._bias_correction2_sqrt = scalar(1.0)  # refilled at every step
+        self._math = AdamArithmetic()
         self.steps = 0
         self.sync_in()
 
     def step(self) -> None:
+        """One Adam step of the flat parameters with their flat gradients."""
         group = self.optimizer.param_groups[0]
-        lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
-        consts = self._consts
-        if beta2 not in consts or eps not in consts:
-            consts[beta2], consts[eps] = scalar(beta2), scalar(eps)
         self.steps += 1
-        self.storage.steps.add_(self._one)
-        grad = self.flat.grad
-        self.exp_avg.lerp_(grad, 1 - beta1)
-        self.exp_avg_sq.mul_(consts[beta2]).addcmul_(grad, grad, value=1 - beta2)
-        bias_correction1 = 1 - beta1**self.steps
-        bias_correction2 = 1 - beta2**self.steps
-        step_size = lr / bias_correction1
-        # adam_denominator() with the scalars as 0-dim tensors: the same numbers
-        denom = torch.sqrt(self.exp_avg_sq, out=self._denom)
-        denom.div_(self._bias_correction2_sqrt.fill_(bias_correction2**0.5)).add_(consts[eps])
-        self.flat.data.addcdiv_(self.exp_avg, denom, value=-step_size)
+        grad, denom = self.flat.grad, self._denom
+        bias_correction1 = self._math.moments(
+            self.storage, grad, self.steps, group["betas"], group["eps"], denom
+        )
+        self.flat.data.addcdiv_(self.exp_avg, denom, value=-(group["lr"] / bias_correction1))
 
     def sync_in(self) -> None:
         """Copy the optimizer's state (empty, or loaded by ``optimizer.load_state_dict``)

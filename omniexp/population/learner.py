@@ -21,7 +21,8 @@ import torch
 from torch import Tensor
 
 from omniexp.agents.ddpg import DDPG, NETWORKS
-from omniexp.agents.manual import AdamStorage, ManualStorage, scalar
+from omniexp.agents.kernels import AdamArithmetic, AdamStorage, scalar
+from omniexp.agents.manual import ManualStorage
 from omniexp.agents.replay import Batch, ReplayBuffer
 from omniexp.population.stacked import StackedMLP, agent_buffer, padded
 
@@ -167,19 +168,11 @@ class PopulationDDPG:
             for n in ("actor", "critic")
         }
         self._lr_cache: dict[str, tuple[list[float], list[tuple[int, int, float]]]] = {}
-        self._one = scalar(1.0)
-        self._consts: dict[float, Tensor] = {}
-        self._bias_correction2_sqrt = scalar(1.0)
+        self._adam_math = AdamArithmetic()
         self._inputs: dict[int, _Inputs] = {}
 
     def __len__(self) -> int:
         return len(self.agents)
-
-    def _const(self, value: float) -> Tensor:
-        c = self._consts.get(value)
-        if c is None:
-            c = self._consts[value] = scalar(value)
-        return c
 
     def _buffers(self, batch: int) -> _Inputs:
         """The preallocated inputs for batch size ``batch`` (made at first use)."""
@@ -298,18 +291,11 @@ class PopulationDDPG:
         with equal learning rates are stepped together."""
         s, data, grad = self.adam[name], self.data[name], self.grad[name]
         groups = self._groups[name]
-        group = groups[0]
-        beta1, beta2 = group["betas"]
-        eps = group["eps"]
-        s.steps.add_(self._one)
-        s.exp_avg.lerp_(grad, 1 - beta1)
-        s.exp_avg_sq.mul_(self._const(beta2)).addcmul_(grad, grad, value=1 - beta2)
         steps = self.steps + 1
-        bias_correction1 = 1 - beta1**steps
-        bias_correction2 = 1 - beta2**steps
-        denom = torch.sqrt(s.exp_avg_sq, out=self._denom[name])
-        denom.div_(self._bias_correction2_sqrt.fill_(bias_correction2**0.5))
-        denom.add_(self._const(eps))
+        denom = self._denom[name]
+        bias_correction1 = self._adam_math.moments(
+            s, grad, steps, groups[0]["betas"], groups[0]["eps"], denom
+        )
         lrs = [g["lr"] for g in groups]
         cached = self._lr_cache.get(name)
         if cached is None or cached[0] != lrs:

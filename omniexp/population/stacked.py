@@ -32,9 +32,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from omniexp.agents.manual import _IDENTITY, _IN_PLACE, _TANH, Activation, MLPKernel
-
-_tanh_bw = torch.ops.aten.tanh_backward.grad_input._op
+from omniexp.agents.kernels import Activation
+from omniexp.agents.manual import MLPKernel
 
 #: Agent slices of a multiple of this many float32 elements may be adjacent (a contiguous
 #: buffer): a multiple of every CPU vector loop's step (2 x 16 lanes with AVX-512).
@@ -89,9 +88,6 @@ class _StackedLayer:
     grad_weight: Tensor
     grad_bias: Tensor
     act: Activation
-    kind: int
-    forward_in_place: Callable[[Tensor], Tensor] | None
-    backward_into: Callable[[Tensor, Tensor, Tensor, Tensor], Tensor] | None
 
     def __post_init__(self) -> None:
         self.weight_t = self.weight.transpose(1, 2)  # (K, in, out), the same storage
@@ -102,18 +98,6 @@ class _StackedLayer:
         self.biases = self.bias.unbind(0)
         self.grad_weights = self.grad_weight.unbind(0)
         self.grad_biases = self.grad_bias.unbind(0)
-
-
-def _activate(layer: _StackedLayer, z: Tensor) -> Tensor:
-    """h = f(z), in place where the activation allows it (as MLPKernel.forward)."""
-    kind = layer.kind
-    if kind == _TANH:
-        return z.tanh_()
-    if kind == _IN_PLACE:
-        return layer.forward_in_place(z)  # type: ignore[misc]
-    if kind == _IDENTITY:
-        return z
-    return layer.act[0](z)
 
 
 @dataclass
@@ -193,9 +177,6 @@ class StackedMLP:
                     grad[:, offset : offset + n].view(self.k, out, inp),
                     grad[:, offset + n : offset + n + out],
                     layer.act,
-                    layer.kind,
-                    layer.forward_in_place,
-                    layer.backward_into,
                 )
             )
             offset += n + out
@@ -263,7 +244,7 @@ class StackedMLP:
                 plan.forward.append(mode)
                 z = torch.randn(k, batch, out_f, generator=gen)
                 z = _layout_like(z, mode == BATCHED).copy_(z)
-                inputs.append(_activate(layer, z))
+                inputs.append(layer.act.forward(z))
             # backward: layer i's output gradient d[i] has the layout of the product that
             # writes it (for the last layer, the caller's: agent_buffer)
             grads = [agent_buffer(k, batch, layers[-1].weight.shape[1])]
@@ -338,25 +319,11 @@ class StackedMLP:
                     addmm(layer.biases[m], xm, layer.weights_t[m], out=zs[m])
             else:
                 baddbmm(layer.bias_u, x, layer.weight_t, out=z)
-            kind = layer.kind
-            if kind == _TANH:
-                x = z.tanh_()
-            elif kind == _IN_PLACE:
-                x = layer.forward_in_place(z)  # type: ignore[misc]
-            elif kind == _IDENTITY:
-                x = z
-            else:
-                x = layer.act[0](z)
+            x = layer.act.forward(z)
             ws.h[i] = x
         return x
 
-    def backward(
-        self,
-        grad: Tensor,
-        *,
-        params: bool = True,
-        inputs: bool = False,
-    ) -> Tensor | None:
+    def backward(self, grad: Tensor, *, params: bool = True, inputs: bool = False) -> Tensor | None:
         """As :meth:`MLPKernel.backward`, per member, through the last :meth:`forward` at
         batch size B: ``grad`` (K, B, out) (the workspace's ``d[-1]``, or a tensor in its
         layout); with ``params`` writes dL/dW, dL/db of every member into the stacked
@@ -366,12 +333,8 @@ class StackedMLP:
         bmm, mm, tsum = torch.bmm, torch.mm, torch.sum
         for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
-            kind = layer.kind
             d = ws.d[i]
-            if kind == _TANH:
-                grad = _tanh_bw(grad, ws.h[i], grad_input=d)  # in place when grad is d
-            elif kind != _IDENTITY:
-                grad = layer.backward_into(grad, ws.z[i], ws.h[i], d)  # type: ignore[misc]
+            grad = layer.act.grad(grad, ws.z[i], ws.h[i], d)
             if params:
                 gt = ws.dt[i] if grad is d else grad.transpose(1, 2)
                 mode = plan.grad_weight[i]

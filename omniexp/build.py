@@ -23,7 +23,7 @@ from omniexp.errors import ConfigError  # re-exported: ``from omniexp.build impo
 from omniexp.sim.kinematics import Kinematics
 
 if TYPE_CHECKING:  # the learner's side imports torch: only when an agent is built
-    from omniexp.agents.ddpg import DDPG
+    from omniexp.agents.ddpg import TD3
     from omniexp.agents.noise import GaussianNoise
     from omniexp.agents.replay import ReplayBuffer
     from omniexp.train.trainer import Trainer, TrainerSettings
@@ -108,9 +108,9 @@ def make_env(
 LOOP_KEYS = ("batch_size", "buffer_size", "learning_starts", "noise")
 
 
-def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> DDPG:
+def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> TD3:
     """The learner of ``cfg.agent`` (its ``_target_``) with the networks of ``cfg.network``."""
-    from omniexp.agents.ddpg import DDPG
+    from omniexp.agents.ddpg import TD3
 
     n = cfg.network
     agent_cfg = cast(dict[str, Any], OmegaConf.to_container(cfg.agent))
@@ -129,7 +129,7 @@ def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> DDPG:
         if isinstance(cause, ValueError):
             raise ConfigError(str(cause)) from exc
         raise ConfigError(f"agent: {str(exc).strip().splitlines()[0]}") from exc
-    if not isinstance(agent, DDPG):
+    if not isinstance(agent, TD3):  # DDPG is a TD3
         raise ConfigError(f"agent._target_: {node.get('_target_')} is not a DDPG-family agent")
     return agent
 

@@ -17,14 +17,14 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from omniexp.agents.ddpg import DDPG
+from omniexp.agents.ddpg import TD3
 from omniexp.build import ConfigError, make_agent, make_env
 from omniexp.config import register_resolvers
 from omniexp.runfiles import config_file
 from omniexp.train.checkpoint import CheckpointError, load_checkpoint
 
 
-def q_action_spread(agent: DDPG, obs: np.ndarray, act_dim: int, n: int = 256) -> float:
+def q_action_spread(agent: TD3, obs: np.ndarray, act_dim: int, n: int = 256) -> float:
     """max - min of Q(obs, a) over ``n`` uniform actions: 0 means the critic ignores the action
     (and the actor gets no gradient)."""
     actions = torch.as_tensor(

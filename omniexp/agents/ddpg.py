@@ -1,12 +1,15 @@
-"""DDPG (Lillicrap et al. 2016) as the paper's section 2.2 states it, and TD3 on top of it.
+"""TD3 (Fujimoto et al. 2018), and DDPG (Lillicrap et al. 2016) as its special case.
 
-Every number is a constructor argument (from the ``agent`` and ``network`` config groups).
-The critic target is ``y = r + gamma (1 - terminated) Q'(s', mu'(s'))``: only a real
-termination stops the bootstrap; a truncated transition is stored as non-terminal.
+DDPG is TD3 with one critic, the actor and targets updated at every critic update (policy
+delay 1) and no target-policy smoothing (Stable-Baselines3's ``DDPG(TD3)``): one learner, as
+the paper's section 2.2 states DDPG. Every number is a constructor argument (from the
+``agent`` and ``network`` config groups). The critic target is ``y = r + gamma
+(1 - terminated) min_i Q'_i(s', mu'(s') + noise)``: only a real termination stops the
+bootstrap; a truncated transition is stored as non-terminal.
 
 Two backends compute the same update: ``autograd`` (plain torch: modules, autograd, Adam) and
 ``manual`` (the default: :mod:`omniexp.agents.manual`'s hand-written backward over flat
-parameter vectors, bit-for-bit the same numbers, about 3x faster on the paper's networks).
+parameter vectors, the same kernels, about 3x faster on the paper's networks).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import torch
@@ -69,8 +72,38 @@ def _check_unit_interval(key: str, value: float, *, closed_low: bool = False) ->
         raise ValueError(f"agent.{key}: must be in {'[' if closed_low else '('}0, 1], got {value}")
 
 
-class DDPG:
-    """Actor-critic with target networks and soft updates.
+class TwinCritic(nn.Module):
+    """Two independent critics; forward returns the first (used by the actor loss)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str) -> None:
+        super().__init__()
+        self.q1 = Critic(obs_dim, act_dim, hidden, activation)
+        self.q2 = Critic(obs_dim, act_dim, hidden, activation)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.q1(obs, action)
+
+    def both(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.q1(obs, action), self.q2(obs, action)
+
+
+def critic_nets(critic: nn.Module) -> list[Critic]:
+    """The Critic modules inside ``critic``: itself (one critic) or a TwinCritic's two."""
+    if isinstance(critic, TwinCritic):
+        return [critic.q1, critic.q2]
+    assert isinstance(critic, Critic)
+    return [critic]
+
+
+def _min_q(qs: list[torch.Tensor]) -> torch.Tensor:
+    """The critics' Q values (B, 1) each, reduced to their elementwise min."""
+    return qs[0] if len(qs) == 1 else torch.min(qs[0], qs[1])
+
+
+class TD3:
+    """Actor-critic with target networks, soft updates, ``n_critics`` critics (the min of the
+    target critics in the target), target-policy smoothing (clipped Gaussian noise on
+    mu'(s')) and actor / target updates every ``policy_delay`` critic updates.
 
     Args:
         obs_dim, act_dim: sizes from the env's state and action definitions.
@@ -78,9 +111,13 @@ class DDPG:
         activation: hidden activation (tanh in the paper).
         actor_lr, critic_lr: Adam learning rates (1e-4, 1e-3).
         gamma: discount (0.9). tau: soft replacement factor (0.001).
-        target_update_interval: C, update targets every C learner updates (1).
+        target_update_interval: C, update targets every C actor updates (1).
         grad_clip: optional max gradient norm (None = off, as in the paper).
         backend: ``manual`` (hand-written backward, fast) or ``autograd``; same numbers.
+        policy_noise, noise_clip: the smoothing noise's scale and clip in normalised action
+            units; ``policy_noise`` 0 turns smoothing off (no random draw).
+        policy_delay: critic updates per actor update (2 in the TD3 paper).
+        n_critics: 1 or 2.
     """
 
     def __init__(
@@ -97,7 +134,18 @@ class DDPG:
         target_update_interval: int = 1,
         grad_clip: float | None = None,
         backend: str = "manual",
+        *,
+        policy_noise: float = 0.2,
+        noise_clip: float = 0.5,
+        policy_delay: int = 2,
+        n_critics: int = 2,
     ) -> None:
+        if policy_delay < 1:
+            raise ValueError(f"agent.policy_delay: must be >= 1, got {policy_delay}")
+        if not policy_noise >= 0 or not noise_clip >= 0:
+            raise ValueError("agent.policy_noise, agent.noise_clip: must be >= 0")
+        if n_critics not in (1, 2):
+            raise ValueError(f"agent.n_critics: must be 1 or 2, got {n_critics}")
         if backend not in BACKENDS:
             raise ValueError(
                 f"agent.backend: must be one of {', '.join(BACKENDS)}, got {backend!r}"
@@ -111,13 +159,26 @@ class DDPG:
             raise ValueError(
                 f"agent.target_update_interval: must be >= 1, got {target_update_interval}"
             )
+        self.policy_noise, self.noise_clip = policy_noise, noise_clip
+        self.policy_delay = int(policy_delay)
         self.gamma, self.tau = float(gamma), float(tau)
-        self.target_update_interval = int(target_update_interval)
+        # in critic updates
+        self.target_update_interval = self.policy_delay * int(target_update_interval)
         self.grad_clip = grad_clip
         self.actor = Actor(obs_dim, act_dim, actor_hidden, activation)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
-        self.critic = self._make_critic(obs_dim, act_dim, critic_hidden, activation)
+        # One critic is a plain Critic, two a TwinCritic: the state_dict keys of DDPG and TD3
+        # checkpoints ("net.*", "q1.net.*") stay what they were.
+        self.critic: nn.Module = (
+            Critic(obs_dim, act_dim, critic_hidden, activation)
+            if n_critics == 1
+            else TwinCritic(obs_dim, act_dim, critic_hidden, activation)
+        )
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self._critics, self._critic_targets = (
+            critic_nets(self.critic),
+            critic_nets(self.critic_target),
+        )
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=critic_lr)
         self.updates = 0
@@ -146,10 +207,10 @@ class DDPG:
         # batch size has its own buffers): each pair shares its buffers.
         self._k_actor = MLPKernel(self.actor.net)
         self._k_actor_target = MLPKernel(self.actor_target.net, share=self._k_actor)
-        self._k_critics = [MLPKernel(c.net) for c in self._critic_nets(self.critic)]
+        self._k_critics = [MLPKernel(c.net) for c in self._critics]
         self._k_critic_targets = [
             MLPKernel(c.net, share=k)
-            for c, k in zip(self._critic_nets(self.critic_target), self._k_critics, strict=True)
+            for c, k in zip(self._critic_targets, self._k_critics, strict=True)
         ]
         self._bufs: dict[int, _Buffers] = {}
 
@@ -172,6 +233,8 @@ class DDPG:
                 )
         return buf
 
+    # -- the manual backend's parts, for a population's stacked learner ------------------------
+
     def use_storage(self, storage: ManualStorage) -> None:
         """Move the weights and Adam state into ``storage`` (views, e.g. rows of a
         population's stacked tensors); values are kept, and the agent keeps working."""
@@ -180,18 +243,30 @@ class DDPG:
         self._init_manual(storage)
 
     def flat(self, name: str) -> FlatParams:
-        """The flat parameter vector of network ``name`` (manual backend)."""
+        """The flat parameter vector of network ``name`` (one of :data:`NETWORKS`)."""
         return self._flat[name]
 
-    @staticmethod
-    def _critic_nets(critic: nn.Module) -> list[Critic]:
-        """The Critic modules inside ``critic`` (one for DDPG)."""
-        return [cast(Critic, critic)]
+    def flat_adam(self, name: str) -> FlatAdam:
+        """The flat Adam of optimiser ``name`` (``actor`` or ``critic``); its ``steps`` is the
+        step count its bias correction uses."""
+        return self._adam[name]
 
-    def _make_critic(
-        self, obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str
-    ) -> nn.Module:
-        return Critic(obs_dim, act_dim, hidden, activation)
+    def kernel(self, name: str, index: int = 0) -> MLPKernel:
+        """The forward / backward kernel of network ``name`` (one of :data:`NETWORKS`); for
+        the critics, of critic ``index``."""
+        if name == "actor":
+            return self._k_actor
+        if name == "actor_target":
+            return self._k_actor_target
+        return (self._k_critics if name == "critic" else self._k_critic_targets)[index]
+
+    def clip_gradients(self, name: str) -> None:
+        """Clip the gradients of network ``name`` (``actor`` or ``critic``) to ``grad_clip``
+        (torch's ``clip_grad_norm_``); nothing if clipping is off."""
+        if self.grad_clip:
+            nn.utils.clip_grad_norm_(getattr(self, name).parameters(), self.grad_clip)
+
+    # -- acting and learning ----------------------------------------------------------------
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Greedy action mu(s), shape (act_dim,), in [-1, 1]; no noise."""
@@ -207,8 +282,18 @@ class DDPG:
         with torch.no_grad():
             return self.actor(x)[0].numpy()
 
+    def _smoothed(self, mu: torch.Tensor) -> torch.Tensor:
+        """The target action mu'(s') (B, act_dim) with clipped Gaussian noise (torch's RNG),
+        or ``mu`` itself, drawing nothing, when ``policy_noise`` is 0."""
+        if self.policy_noise == 0:
+            return mu
+        noise = (torch.randn_like(mu) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
+        return (mu + noise).clamp(-1.0, 1.0)
+
     def _q_target(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        next_q = self.critic_target(batch["next_obs"], self.actor_target(batch["next_obs"]))
+        next_obs = batch["next_obs"]
+        next_action = self._smoothed(self.actor_target(next_obs))
+        next_q = _min_q([c(next_obs, next_action) for c in self._critic_targets])
         return batch["rewards"] + self.gamma * (1.0 - batch["terminated"]) * next_q
 
     def _tensors(self, batch: Batch) -> dict[str, torch.Tensor]:
@@ -233,22 +318,19 @@ class DDPG:
             return self._q_target(self._tensors(batch))
 
     def _q_target_manual(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """:meth:`_q_target` with the kernels: ``rewards + gamma (1 - terminated) next_q``, the
+        same float32 operations in the same order (``discount`` = gamma (1 - terminated))."""
         next_obs = batch["next_obs"]
         x = self._buffers(next_obs.shape[0]).xt
-        torch.cat((next_obs, self._k_actor_target.forward(next_obs)), 1, out=x)
-        return self._bootstrap(batch, self._k_critic_targets[0].forward(x))
-
-    @staticmethod
-    def _bootstrap(batch: dict[str, torch.Tensor], next_q: torch.Tensor) -> torch.Tensor:
-        """``rewards + gamma (1 - terminated) next_q``, the same float32 operations in the same
-        order (``discount`` = gamma (1 - terminated)), as a new tensor."""
+        mu = self._smoothed(self._k_actor_target.forward(next_obs))
+        torch.cat((next_obs, mu), 1, out=x)
+        next_q = _min_q([k.forward(x) for k in self._k_critic_targets])
         return torch.mul(batch["discount"], next_q).add_(batch["rewards"])
 
-    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor, params: Any) -> None:
+    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor, name: str) -> None:
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        if self.grad_clip:
-            nn.utils.clip_grad_norm_(params, self.grad_clip)
+        self.clip_gradients(name)
         opt.step()
 
     def update(self, batch: Batch) -> dict[str, float]:
@@ -263,10 +345,6 @@ class DDPG:
         if not all(math.isfinite(v) for v in stats.values()):
             raise NonFiniteError(f"non-finite learner statistics at update {self.updates}: {stats}")
         return stats
-
-    def _clip(self, params: Any) -> None:
-        if self.grad_clip:
-            nn.utils.clip_grad_norm_(params, self.grad_clip)
 
     def _update_manual(self, t: dict[str, torch.Tensor]) -> dict[str, float]:
         """:meth:`_update_autograd`'s computation with the hand-written backward."""
@@ -287,7 +365,7 @@ class DDPG:
             if i == 0:
                 q_mean = _mean(q)
         assert loss is not None
-        self._clip(self.critic.parameters())
+        self.clip_gradients("critic")
         self._adam["critic"].step()
         stats = {"critic_loss": float(loss), "q_mean": q_mean}
         self.updates += 1
@@ -298,7 +376,7 @@ class DDPG:
             actor_loss = -_mean(q)  # = (-q.mean()).item(): negation is exact
             critic.backward(buf.neg_inv_b, params=False, inputs=True)
             self._k_actor.backward(buf.grad_action)
-            self._clip(self.actor.parameters())
+            self.clip_gradients("actor")
             self._adam["actor"].step()
             stats["actor_loss"] = actor_loss
         if self.updates % self.target_update_interval == 0:
@@ -309,31 +387,27 @@ class DDPG:
     def _update_autograd(self, t: dict[str, torch.Tensor]) -> dict[str, float]:
         with torch.no_grad():
             y = self._q_target(t)
-        critic_loss, q = self._critic_loss(t, y)
-        self._step(self.critic_opt, critic_loss, self.critic.parameters())
-        stats = {"critic_loss": critic_loss.item(), "q_mean": q.mean().item()}
+        qs = [c(t["obs"], t["actions"]) for c in self._critics]
+        critic_loss = ((qs[0] - y) ** 2).mean()
+        for q in qs[1:]:
+            critic_loss = critic_loss + ((q - y) ** 2).mean()
+        self._step(self.critic_opt, critic_loss, "critic")
+        stats = {"critic_loss": critic_loss.item(), "q_mean": qs[0].mean().item()}
         self.updates += 1
         if self._actor_due():
             # Gradients flow into the actor only: the critic's parameters are not updated here.
             self.critic.requires_grad_(False)
-            actor_loss = -self.critic(t["obs"], self.actor(t["obs"])).mean()
+            actor_loss = -self._critics[0](t["obs"], self.actor(t["obs"])).mean()
             self.critic.requires_grad_(True)
-            self._step(self.actor_opt, actor_loss, self.actor.parameters())
+            self._step(self.actor_opt, actor_loss, "actor")
             stats["actor_loss"] = actor_loss.item()
         if self.updates % self.target_update_interval == 0:
             soft_update(self.critic_target, self.critic, self.tau)
             soft_update(self.actor_target, self.actor, self.tau)
         return stats
 
-    def _critic_loss(
-        self, t: dict[str, torch.Tensor], y: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean squared TD error and the Q values (B, 1) it was computed from."""
-        q = self.critic(t["obs"], t["actions"])
-        return ((q - y) ** 2).mean(), q
-
     def _actor_due(self) -> bool:
-        return True
+        return self.updates % self.policy_delay == 0
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -355,82 +429,12 @@ class DDPG:
                 adam.sync_in()
 
 
-class TwinCritic(nn.Module):
-    """Two independent critics; forward returns the first (used by the actor loss)."""
+class DDPG(TD3):
+    """DDPG as the paper's section 2.2 states it: :class:`TD3` with one critic, policy delay
+    1 and no target-policy smoothing (so no draw from torch's RNG). Takes TD3's arguments but
+    those four."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str) -> None:
-        super().__init__()
-        self.q1 = Critic(obs_dim, act_dim, hidden, activation)
-        self.q2 = Critic(obs_dim, act_dim, hidden, activation)
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.q1(obs, action)
-
-    def both(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.q1(obs, action), self.q2(obs, action)
-
-
-class TD3(DDPG):
-    """TD3 (Fujimoto et al. 2018): twin critics with the min in the target, target-policy
-    smoothing (clipped Gaussian noise on mu'(s')), and actor / target updates every
-    ``policy_delay`` critic updates.
-
-    Extra args: ``policy_noise`` and ``noise_clip`` in normalised action units,
-    ``policy_delay`` (2 in the TD3 paper).
-    """
-
-    def __init__(
-        self,
-        *args: Any,
-        policy_noise: float = 0.2,
-        noise_clip: float = 0.5,
-        policy_delay: int = 2,
-        **kwargs: Any,
-    ) -> None:
-        if policy_delay < 1:
-            raise ValueError(f"agent.policy_delay: must be >= 1, got {policy_delay}")
-        if not policy_noise >= 0 or not noise_clip >= 0:
-            raise ValueError("agent.policy_noise, agent.noise_clip: must be >= 0")
-        self.policy_noise, self.noise_clip, self.policy_delay = (
-            policy_noise,
-            noise_clip,
-            int(policy_delay),
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(
+            *args, policy_noise=0.0, noise_clip=0.0, policy_delay=1, n_critics=1, **kwargs
         )
-        super().__init__(*args, **kwargs)
-        self.target_update_interval = self.policy_delay * self.target_update_interval
-
-    def _make_critic(
-        self, obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str
-    ) -> nn.Module:
-        return TwinCritic(obs_dim, act_dim, hidden, activation)
-
-    @staticmethod
-    def _critic_nets(critic: nn.Module) -> list[Critic]:
-        return [cast(Critic, critic.q1), cast(Critic, critic.q2)]
-
-    def _smoothed_next_action(self, mu: torch.Tensor) -> torch.Tensor:
-        noise = (torch.randn_like(mu) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
-        return (mu + noise).clamp(-1.0, 1.0)
-
-    def _q_target_manual(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        next_obs = batch["next_obs"]
-        x = self._buffers(next_obs.shape[0]).xt
-        mu = self._smoothed_next_action(self._k_actor_target.forward(next_obs))
-        torch.cat((next_obs, mu), 1, out=x)
-        q1, q2 = (k.forward(x) for k in self._k_critic_targets)
-        return self._bootstrap(batch, torch.min(q1, q2))
-
-    def _q_target(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        next_obs = batch["next_obs"]
-        next_action = self._smoothed_next_action(self.actor_target(next_obs))
-        q1, q2 = self.critic_target.both(next_obs, next_action)  # type: ignore[operator]
-        return batch["rewards"] + self.gamma * (1.0 - batch["terminated"]) * torch.min(q1, q2)
-
-    def _critic_loss(
-        self, t: dict[str, torch.Tensor], y: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        q1, q2 = self.critic.both(t["obs"], t["actions"])  # type: ignore[operator]
-        return ((q1 - y) ** 2).mean() + ((q2 - y) ** 2).mean(), q1
-
-    def _actor_due(self) -> bool:
-        return self.updates % self.policy_delay == 0

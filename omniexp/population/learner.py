@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from omniexp.agents.ddpg import DDPG, NETWORKS
+from omniexp.agents.ddpg import DDPG, NETWORKS, TD3
 from omniexp.agents.kernels import AdamArithmetic, AdamStorage, scalar
 from omniexp.agents.manual import ManualStorage
 from omniexp.agents.replay import Batch, ReplayBuffer
@@ -40,8 +40,9 @@ def _lr_runs(lrs: Sequence[float]) -> list[tuple[int, int, float]]:
     return runs
 
 
-def check_compatible(agents: Sequence[DDPG]) -> None:
-    """Raise ValueError naming the first setting in which ``agents`` cannot share an update."""
+def check_compatible(agents: Sequence[TD3]) -> None:
+    """Raise ValueError naming the first setting in which ``agents`` (DDPG only) cannot share
+    an update."""
     if not agents:
         raise ValueError("population: needs at least one agent")
     first = agents[0]
@@ -60,12 +61,10 @@ def check_compatible(agents: Sequence[DDPG]) -> None:
             g, g0 = getattr(a, opt).param_groups[0], getattr(first, opt).param_groups[0]
             if (g["betas"], g["eps"]) != (g0["betas"], g0["eps"]):
                 raise ValueError(f"population: members differ in {opt} betas / eps")
-            if a._adam[opt[:-4]].steps != first._adam[opt[:-4]].steps:
+            if a.flat_adam(opt[:-4]).steps != first.flat_adam(opt[:-4]).steps:
                 raise ValueError(f"population: members differ in {opt} step count")
-        for net, kernel, ref in (
-            ("actor", a._k_actor, first._k_actor),
-            ("critic", a._k_critics[0], first._k_critics[0]),
-        ):
+        for net in ("actor", "critic"):
+            kernel, ref = a.kernel(net), first.kernel(net)
             if [layer.act for layer in kernel.layers] != [layer.act for layer in ref.layers]:
                 raise ValueError(f"population: members differ in the {net} activations")
 
@@ -112,7 +111,7 @@ class PopulationDDPG:
     member's elements where a single run's would be.
     """
 
-    def __init__(self, agents: Sequence[DDPG]) -> None:
+    def __init__(self, agents: Sequence[TD3]) -> None:
         check_compatible(agents)
         self.agents = list(agents)
         k = len(self.agents)
@@ -138,22 +137,12 @@ class PopulationDDPG:
                     },
                 )
             )
-        self.actor = StackedMLP(self.data["actor"], self.grad["actor"], first._k_actor)
-        self.actor_target = StackedMLP(
-            self.data["actor_target"],
-            self.grad["actor_target"],
-            first._k_actor_target,
-            share=self.actor,
-        )
-        self.critic = StackedMLP(self.data["critic"], self.grad["critic"], first._k_critics[0])
-        self.critic_target = StackedMLP(
-            self.data["critic_target"],
-            self.grad["critic_target"],
-            first._k_critic_targets[0],
-            share=self.critic,
-        )
-        self.act_dim = int(first._k_actor.layers[-1].weight.shape[0])
-        self.obs_dim = int(first._k_actor.layers[0].weight.shape[1])
+        self.actor = self._stacked(first, "actor")
+        self.actor_target = self._stacked(first, "actor_target", share=self.actor)
+        self.critic = self._stacked(first, "critic")
+        self.critic_target = self._stacked(first, "critic_target", share=self.critic)
+        self.act_dim = int(first.kernel("actor").layers[-1].weight.shape[0])
+        self.obs_dim = int(first.kernel("actor").layers[0].weight.shape[1])
         # one replay row: [obs, action, reward, next_obs, terminated] (ReplayBuffer.rows)
         o, a = self.obs_dim, self.act_dim
         self.row_fields = [slice(0, o), slice(o, o + a), slice(o + a, o + a + 1)]
@@ -162,7 +151,7 @@ class PopulationDDPG:
         self.target_update_interval = first.target_update_interval
         self.grad_clip = first.grad_clip
         self.updates = first.updates
-        self.steps = first._adam["critic"].steps
+        self.steps = first.flat_adam("critic").steps
         self._groups = {
             n: [getattr(a, f"{n}_opt").param_groups[0] for a in self.agents]
             for n in ("actor", "critic")
@@ -170,6 +159,10 @@ class PopulationDDPG:
         self._lr_cache: dict[str, tuple[list[float], list[tuple[int, int, float]]]] = {}
         self._adam_math = AdamArithmetic()
         self._inputs: dict[int, _Inputs] = {}
+
+    def _stacked(self, first: TD3, name: str, share: StackedMLP | None = None) -> StackedMLP:
+        """Network ``name`` of every member as one StackedMLP (``first``'s kernel the template)."""
+        return StackedMLP(self.data[name], self.grad[name], first.kernel(name), share=share)
 
     def __len__(self) -> int:
         return len(self.agents)
@@ -309,7 +302,7 @@ class PopulationDDPG:
                     s.exp_avg[start:stop], denom[start:stop], value=-(lr / bias_correction1)
                 )
         for agent in self.agents:
-            agent._adam[name].steps = steps
+            agent.flat_adam(name).steps = steps
 
     def update(self, batches: Sequence[Batch]) -> list[dict[str, float]]:
         """One update of every member on its own batch; per-member statistics (not checked for
@@ -337,7 +330,7 @@ class PopulationDDPG:
         critic.backward(torch.mul(diff, buf.two_over_b, out=critic.workspace(q.shape[1]).d[-1]))
         if self.grad_clip:
             for agent in self.agents:
-                agent._clip(agent.critic.parameters())
+                agent.clip_gradients("critic")
         self._adam_step("critic")
         self.updates += 1
         obs = buf.obs
@@ -348,7 +341,7 @@ class PopulationDDPG:
         self.actor.backward(buf.grad_action)
         if self.grad_clip:
             for agent in self.agents:
-                agent._clip(agent.actor.parameters())
+                agent.clip_gradients("actor")
         self._adam_step("actor")
         self.steps += 1
         if self.updates % self.target_update_interval == 0:

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from omniexp.agents.ddpg import DDPG, NonFiniteError
+from omniexp.agents.ddpg import TD3, NonFiniteError
 from omniexp.agents.noise import GaussianNoise
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.env.omni_pose_env import OmniPoseEnv
@@ -75,7 +75,7 @@ class Trainer:
         self,
         env: OmniPoseEnv,
         eval_env: OmniPoseEnv,
-        agent: DDPG,
+        agent: TD3,
         buffer: ReplayBuffer,
         noise: GaussianNoise,
         settings: TrainerSettings,

@@ -20,6 +20,7 @@ from omniexp.env.rewards import (
     OutOfMapPenalty,
     ProgressReward,
     TargetRegionBonus,
+    TimePenalty,
 )
 from omniexp.env.terminations import (
     DistanceIncrease,
@@ -101,6 +102,11 @@ def test_progress_reward_pays_the_distance_gained() -> None:
     assert shaped == pytest.approx(1.0)
 
 
+def test_time_penalty_charges_the_same_every_step() -> None:
+    assert TimePenalty(c=0.5)(transition()) == -0.5
+    assert TimePenalty(c=0.5)(transition(step=90, distance=0.01, in_region=True)) == -0.5
+
+
 @pytest.mark.parametrize(
     "build,key",
     [
@@ -110,6 +116,7 @@ def test_progress_reward_pays_the_distance_gained() -> None:
         (lambda: OrientationChangePenalty(k5=-0.1), "reward.k5"),
         (lambda: DistancePenalty(k6=-3.0), "reward.k6"),
         (lambda: ProgressReward(k=-1.0), "reward.k"),
+        (lambda: TimePenalty(c=-0.5), "reward.c"),
         (lambda: TargetRegion(d0=0.0), "env.d0"),
         (lambda: PoseReached(position_tol=0.0), "termination.position_tol"),
         (lambda: PoseReached(orientation_tol_deg=-1.0), "termination.orientation_tol_deg"),
@@ -274,3 +281,16 @@ def test_terms_are_dropped_and_reweighted_from_the_command_line(compose_cfg) -> 
     env = make_env(cfg)
     assert "orientation_change" not in env.rewards
     assert env.rewards["target_region"].k3 == 20.0  # type: ignore[attr-defined]
+
+
+def test_readme_example_term_is_added_from_the_command_line(compose_cfg) -> None:
+    """README's "Adding a reward term" command: TimePenalty joins the paper's terms."""
+    cfg = compose_cfg(
+        "+reward.terms.time={_target_: omniexp.env.rewards.TimePenalty, c: 0.5}",
+        "env.obstacles.count=0",
+    )
+    env = make_env(cfg)
+    assert isinstance(env.rewards["time"], TimePenalty) and len(env.rewards) == 7
+    env.reset(seed=0)
+    info = env.step(STAY)[4]
+    assert info["reward_terms"]["time"] == -0.5

@@ -16,6 +16,9 @@ from pathlib import Path
 import pytest
 from conftest import TINY, run_cli
 
+#: End-to-end: every test runs the command line in a subprocess.
+pytestmark = pytest.mark.slow
+
 BAD = [
     # composition: the schemas
     ("env.dt=abc", "env.dt: Value 'abc' of type 'str' could not be converted to Float"),

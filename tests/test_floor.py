@@ -7,6 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+#: End-to-end: every test runs the command line in a subprocess.
+pytestmark = pytest.mark.slow
+
 
 def test_floor_writes_a_run_folder_that_reaches_the_pose(tmp_path: Path) -> None:
     run_dir = tmp_path / "floor"

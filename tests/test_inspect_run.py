@@ -4,10 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from conftest import TINY, run_cli
 
 from omniexp.config import register_resolvers
 from omniexp.inspect_run import inspect_run, main
+
+#: End-to-end: every test runs the command line in a subprocess.
+pytestmark = pytest.mark.slow
 
 
 def test_inspect_rolls_out_the_checkpointed_policy(tmp_path: Path) -> None:

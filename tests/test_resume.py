@@ -123,6 +123,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run_dir
 
 
+@pytest.mark.slow
 def test_killed_and_resumed_run_equals_an_uninterrupted_one(
     reference: Path, tmp_path: Path
 ) -> None:
@@ -162,6 +163,7 @@ def test_killed_and_resumed_run_equals_an_uninterrupted_one(
             assert points == want[tag], tag
 
 
+@pytest.mark.slow
 def test_resuming_a_finished_run_changes_nothing(reference: Path, tmp_path: Path) -> None:
     run_dir = tmp_path / "done"
     shutil.copytree(reference, run_dir)
@@ -174,6 +176,7 @@ def test_resuming_a_finished_run_changes_nothing(reference: Path, tmp_path: Path
     assert scalars(run_dir) == before  # nothing logged twice
 
 
+@pytest.mark.slow
 def test_corrupt_checkpoint_one_line_error_and_run_dir_kept(
     reference: Path, tmp_path: Path
 ) -> None:
@@ -208,6 +211,7 @@ def test_a_checkpoint_that_would_run_code_is_refused(tmp_path: Path) -> None:
     assert not target.exists()
 
 
+@pytest.mark.slow
 def test_checkpoint_of_another_config_is_refused(reference: Path, tmp_path: Path) -> None:
     run_dir = tmp_path / "other"
     shutil.copytree(reference, run_dir)
@@ -215,6 +219,7 @@ def test_checkpoint_of_another_config_is_refused(reference: Path, tmp_path: Path
         in_process(run_dir, "trainer.resume=true", "network.actor_hidden=[8,8]")
 
 
+@pytest.mark.slow
 def test_divergence_fails_the_run_and_keeps_the_last_good_checkpoint(tmp_path: Path) -> None:
     run_dir = tmp_path / "diverge"
     proc = run_cli(
@@ -244,6 +249,7 @@ class _Killed(Exception):
     """Stands for a SIGKILL right after a checkpoint was written."""
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("eval_interval", "kill_at"),
     [

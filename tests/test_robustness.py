@@ -11,6 +11,9 @@ from conftest import TINY, run_cli
 from omniexp.config import register_resolvers
 from omniexp.robustness import main, robustness
 
+#: End-to-end: every test runs the command line in a subprocess.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -5,7 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from conftest import TINY, run_cli
+
+#: End-to-end: every test runs the command line in a subprocess.
+pytestmark = pytest.mark.slow
 
 METRIC_KEYS = {
     "final_position_error",

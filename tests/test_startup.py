@@ -12,6 +12,9 @@ from pathlib import Path
 
 import pytest
 
+#: End-to-end: every test runs the command line in a subprocess.
+pytestmark = pytest.mark.slow
+
 #: Top-level packages a config error must not import.
 HEAVY = {"torch", "matplotlib", "tensorboard"}
 

@@ -14,17 +14,6 @@ import nox
 nox.options.sessions = ["lint", "tests"]
 nox.options.reuse_existing_virtualenvs = True
 PYTHON = "3.11"
-#: Overrides that make a run take a few seconds (the same budgets as tests/conftest.py TINY).
-SMOKE = [
-    "trainer.total_steps=300",
-    "agent.learning_starts=100",
-    "trainer.eval_interval=150",
-    "trainer.checkpoint_interval=150",
-    "trainer.log_interval=50",
-    "trainer.progress=false",
-    "trainer.eval_images=false",
-    "env.max_episode_steps=100",
-]
 
 
 def install(session: nox.Session, extras: str = "dev") -> None:
@@ -58,13 +47,14 @@ def smoke(session: nox.Session) -> None:
     """A tiny single run, a 2x2 sweep (reward.k3 x seed) and the report over it.
 
     Outputs go to .nox/smoke/tmp/smoke/; extra arguments are overrides for both runs,
-    e.g. ``nox -s smoke -- hydra/launcher=parallel``.
+    e.g. ``nox -s smoke -- hydra/launcher=parallel``. The budgets are conf/experiment/smoke.yaml's
+    (``experiment=smoke``).
     """
     install(session)
     out = Path(session.create_tmp()).resolve() / "smoke"
     shutil.rmtree(out, ignore_errors=True)
     run = ["python", "-m", "omniexp.run"]
-    overrides = [*SMOKE, *session.posargs]
+    overrides = ["experiment=smoke", *session.posargs]
     session.run(*run, *overrides, f"hydra.run.dir={out / 'run'}")
     sweep = ["reward.k3=5,20", "seed=0,1", f"hydra.sweep.dir={out / 'sweep'}"]
     session.run(*run, "-m", *overrides, *sweep)

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra._internal.config_loader_impl import ConfigLoaderImpl
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
@@ -21,17 +24,22 @@ from omniexp.config import register_resolvers
 ROOT = Path(__file__).resolve().parent.parent
 CONF = str(ROOT / "conf")
 
-#: Overrides that make a run take about a second.
-TINY = [
-    "trainer.total_steps=300",
-    "agent.learning_starts=100",
-    "trainer.eval_interval=150",
-    "trainer.checkpoint_interval=150",
-    "trainer.log_interval=50",
-    "trainer.progress=false",
-    "trainer.eval_images=false",
-    "env.max_episode_steps=100",
-]
+
+def preset_overrides(path: Path) -> list[str]:
+    """The ``key=value`` overrides that set what the preset YAML at ``path`` sets (nested keys
+    dotted; a preset without a ``defaults`` list), for combining it with another preset."""
+    data = yaml.safe_load(path.read_text())
+
+    def walk(node: Any, prefix: str) -> list[str]:
+        if isinstance(node, dict):
+            return [o for key, value in node.items() for o in walk(value, f"{prefix}{key}.")]
+        return [f"{prefix[:-1]}={json.dumps(node)}"]
+
+    return walk(data, "")
+
+
+#: Overrides that make a run take about a second: conf/experiment/smoke.yaml's values.
+TINY = preset_overrides(ROOT / "conf" / "experiment" / "smoke.yaml")
 
 
 def sweep_jobs(overrides: list[str]) -> list[list[str]]:

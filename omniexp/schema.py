@@ -108,6 +108,28 @@ class RewardConfig:
 
 
 @dataclass
+class ShapedRewardConfig:
+    """``reward=shaped`` (not the paper): collision / leaving penalties, progress and log-progress
+    weights, small distance / orientation penalties, a bonus on reaching the pose within the
+    tolerances [m, deg], and the terms built from them (name -> ``_target_`` node)."""
+
+    scale: float = MISSING
+    r1: float = MISSING
+    r2: float = MISSING
+    k_d: float = MISSING
+    k_theta: float = MISSING
+    k4: float = MISSING
+    k5: float = MISSING
+    k6: float = MISSING
+    k_logd: float = MISSING
+    k_logtheta: float = MISSING
+    bonus: float = MISSING
+    position_tol: float = MISSING
+    orientation_tol_deg: float = MISSING
+    terms: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
 class TerminationConfig:
     """Episode-ending rules (name -> ``_target_`` node)."""
 
@@ -222,6 +244,7 @@ SCHEMAS: tuple[tuple[str | None, str, type], ...] = (
     ("action", "base_action", ActionConfig),
     ("action", "base_heading", HeadingActionConfig),
     ("reward", "base_reward", RewardConfig),
+    ("reward", "base_shaped_reward", ShapedRewardConfig),
     ("termination", "base_termination", TerminationConfig),
     ("network", "base_network", NetworkConfig),
     ("agent", "base_ddpg", AgentConfig),

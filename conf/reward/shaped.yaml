@@ -1,6 +1,9 @@
 # Minimum-time shaping (not the paper): pay progress in position and orientation, a bonus
 # on reaching the pose, small penalties on distance, orientation error and turning. Pair it
 # with termination=pose_reached, whose tolerances match position_tol / orientation_tol_deg.
+defaults:
+  - base_shaped_reward
+  - _self_
 scale: 1.0
 r1: -100.0          # collision
 r2: -100.0          # leaving the map

@@ -1,4 +1,7 @@
 # End on collision, leaving the map, or reaching the target pose within tolerance.
+defaults:
+  - base_termination
+  - _self_
 rules:
   collision:
     _target_: omniexp.env.terminations.OnCollision

@@ -186,6 +186,7 @@ def assert_same_state(a: Any, b: Any, path: str = "") -> None:
         assert a == b, path
 
 
+@pytest.mark.slow
 def test_members_write_what_their_single_runs_write(
     compose_cfg: Callable[..., DictConfig], tmp_path: Path
 ) -> None:

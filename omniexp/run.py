@@ -17,7 +17,6 @@ import json
 import logging
 import os
 import random
-import subprocess
 import sys
 import time
 import traceback
@@ -34,6 +33,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import CheckpointError, ConfigError
+from omniexp.paths import code_version, config_dir
 from omniexp.runfiles import (
     config_differences,
     read_json,
@@ -44,29 +44,10 @@ from omniexp.runfiles import (
 if TYPE_CHECKING:
     from omniexp.env.omni_pose_env import OmniPoseEnv
 
-CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+CONFIG_DIR = config_dir()
 #: Errors in what the user asked for, as opposed to bugs.
 USER_ERRORS = (ConfigError, CheckpointError, OmegaConfBaseException)
 log = logging.getLogger(__name__)
-
-
-def code_version() -> str:
-    """``git describe`` of the checkout this package runs from (``+dirty`` if modified),
-    else the package version."""
-    from omniexp import __version__
-
-    root = Path(__file__).resolve().parent.parent
-    try:
-        rev = subprocess.run(
-            ["git", "-C", str(root), "describe", "--always", "--dirty=+dirty", "--abbrev=12"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        ).stdout.strip()
-        return f"{__version__}+git.{rev}" if rev else __version__
-    except (OSError, subprocess.SubprocessError):
-        return __version__
 
 
 def seed_everything(seed: int) -> None:

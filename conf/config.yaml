@@ -36,3 +36,11 @@ hydra:
         kv_sep: "="
         item_sep: ","
         exclude_keys: [seed, trainer.skip_done, trainer.resume, trainer.progress, hydra.launcher.n_jobs]
+  callbacks:
+    # a -m sweep ends with: jobs ok / failed / skipped and the report command
+    sweep_summary:
+      _target_: omniexp.summary.SweepSummary
+  hydra_logging:
+    loggers:
+      alembic:                 # optuna's storage set-up: 7 INFO lines at the start of a sweep
+        level: WARNING

@@ -33,6 +33,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import CheckpointError, ConfigError
+from omniexp.hints import missing_plugin
 from omniexp.paths import code_version, config_dir
 from omniexp.runfiles import (
     config_differences,
@@ -40,6 +41,7 @@ from omniexp.runfiles import (
     read_resolved_config,
     write_resolved_config,
 )
+from omniexp.summary import finish_sweep, run_finished, run_started
 
 if TYPE_CHECKING:
     from omniexp.env.omni_pose_env import OmniPoseEnv
@@ -182,6 +184,7 @@ def task(cfg: DictConfig) -> float:
     started = time.time()
     try:
         validate(cfg)
+        run_started(run_dir)
         metrics = train(cfg, run_dir)
         value = _objective(cfg, metrics)
     except USER_ERRORS as exc:
@@ -197,6 +200,7 @@ def task(cfg: DictConfig) -> float:
         print(f"error: {message} (traceback in {status_path})", file=sys.stderr)
         sys.exit(1)
     _status(status_path, "ok", started, error=None, objective=value)
+    run_finished(run_dir, metrics)
     return value
 
 
@@ -212,13 +216,15 @@ def main() -> None:
     except (*USER_ERRORS, HydraException) as exc:
         if full_error:
             raise
-        print(f"error: {error_line(exc)}", file=sys.stderr)
+        print(f"error: {missing_plugin(exc) or error_line(exc)}", file=sys.stderr)
         sys.exit(2)
     except Exception as exc:
         if full_error:
             raise
         print(f"error: {type(exc).__name__}: {exc}".splitlines()[0], file=sys.stderr)
         sys.exit(1)
+    finally:
+        finish_sweep()  # a sweep with a failed job ends without Hydra's on_multirun_end
 
 
 register_resolvers()

@@ -42,11 +42,14 @@ def test_sweep_names_jobs_and_skip_done_skips_finished_ones(tmp_path: Path) -> N
         assert metrics["env_steps"] == 300 and metrics["seed"] == int(name[-1])
         assert status["objective"] == metrics["final_position_error"]
     assert not (tmp_path / "multirun").exists()
+    assert f"sweep: 4 jobs, 4 ok, 0 failed, 0 skipped (already done) in {sweep}" in proc.stdout
+    assert f"report: python -m omniexp.report {sweep}" in proc.stdout
     stamps = {p: p.stat().st_mtime_ns for p in sweep.rglob("*") if p.suffix in {".json", ".pt"}}
 
     again = run_cli(*args, "trainer.skip_done=true", cwd=tmp_path)
     assert again.returncode == 0, again.stderr[-2000:]
     assert again.stdout.count("already done, skipped") == 4
+    assert "sweep: 4 jobs, 0 ok, 0 failed, 4 skipped (already done)" in again.stdout
     assert job_dirs(sweep) == expected  # skip_done is not part of the folder name
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
@@ -63,6 +66,7 @@ def test_sweep_names_jobs_and_skip_done_skips_finished_ones(tmp_path: Path) -> N
     line = last_line(refused.stderr)
     assert line.startswith("error: trainer.skip_done: ") and "agent.tau: 0.5 -> 0.001" in line
     assert refused.stdout.count("already done, skipped") == 3
+    assert "sweep: 4 jobs, 0 ok, 1 failed, 3 skipped (already done)" in refused.stdout
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
 
@@ -83,6 +87,10 @@ def test_failing_job_keeps_the_other_jobs_results(tmp_path: Path) -> None:
     ok = sweep / "env.obstacles.count=4,experiment=smoke" / "seed=0"  # launched after the failure
     assert read(ok / "status.json")["status"] == "ok"
     assert read(ok / "metrics.json")["env_steps"] == 300
+    # the summary comes although Hydra skips on_multirun_end after a failed job
+    assert f"sweep: 2 jobs, 1 ok, 1 failed, 0 skipped (already done) in {sweep}" in proc.stdout
+    assert f"  failed: {failed.relative_to(sweep)}: env.obstacles: could not place" in proc.stdout
+    assert proc.stdout.splitlines()[-1] == f"report: python -m omniexp.report {sweep}"
 
 
 @pytest.mark.slow
@@ -106,6 +114,7 @@ def test_launcher_runs_a_two_job_sweep(tmp_path: Path, launcher: str) -> None:
     assert f"hydra/launcher={launcher}" not in overrides  # task overrides only
     hydra_cfg = yaml.safe_load((runs[0] / ".hydra" / "hydra.yaml").read_text())
     assert hydra_cfg["hydra"]["runtime"]["choices"]["hydra/launcher"] == launcher
+    assert "sweep: 2 jobs, 2 ok, 0 failed, 0 skipped" in proc.stdout  # jobs in other processes
     if launcher == "submitit":
         assert list((sweep / ".submitit").glob("*/*_result.pkl"))  # ran through submitit
 
@@ -133,3 +142,6 @@ def test_optuna_runs_three_trials_and_records_the_best(tmp_path: Path) -> None:
     best = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
     assert best["best_value"] == pytest.approx(min(values.values()))
     assert json.loads(min(values, key=values.__getitem__)) == best["best_params"]
+    assert "sweep: 3 jobs, 3 ok, 0 failed, 0 skipped" in proc.stdout
+    assert f"best trial: {sweep / 'optimization_results.yaml'}" in proc.stdout
+    assert "alembic" not in proc.stdout + proc.stderr  # the storage set-up's INFO lines

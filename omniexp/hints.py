@@ -1,0 +1,35 @@
+"""Install hints for presets that need an optional extra.
+
+``hydra/launcher=parallel|submitit|slurm`` and ``hparams_search=...`` name configs that Hydra
+plugins provide (``conf/hydra/launcher/*.yaml`` extend ``joblib``, ``submitit_local``,
+``submitit_slurm``; ``hparams_search`` selects the ``optuna`` sweeper). Without the plugin
+installed Hydra says only ``Could not load 'hydra/launcher/joblib'``.
+"""
+
+from __future__ import annotations
+
+from hydra.errors import MissingConfigException
+
+#: Hydra config (group/name) -> (the PyPI package providing it, the omniexp extra).
+PLUGIN_CONFIGS = {
+    "hydra/launcher/joblib": ("hydra-joblib-launcher", "launchers"),
+    "hydra/launcher/submitit_local": ("hydra-submitit-launcher", "launchers"),
+    "hydra/launcher/submitit_slurm": ("hydra-submitit-launcher", "launchers"),
+    "hydra/sweeper/optuna": ("hydra-optuna-sweeper", "launchers"),
+    "hydra/sweeper/sampler": ("hydra-optuna-sweeper", "launchers"),
+}
+
+
+def missing_plugin(exc: BaseException) -> str | None:
+    """The error line for a config that a missing Hydra plugin provides, with the install
+    command; ``None`` for any other error."""
+    if not isinstance(exc, MissingConfigException) or not exc.missing_cfg_file:
+        return None
+    missing = exc.missing_cfg_file
+    for config, (package, extra) in PLUGIN_CONFIGS.items():
+        if missing == config or missing.startswith(f"{config}/"):
+            return (
+                f"{missing}: not found; it comes with the Hydra plugin {package} — "
+                f'pip install "omniexp[{extra}]"'
+            )
+    return None

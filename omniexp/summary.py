@@ -129,8 +129,9 @@ def count_jobs(
 def sweep_lines(sweep_dir: Path, counts: dict[str, list[Path]], shown: int = 5) -> list[str]:
     """The sweep's summary: counts, the first failed jobs with their errors, the report."""
     total = sum(len(v) for v in counts.values())
+    jobs = f"{total} job{'' if total == 1 else 's'}"
     lines = [
-        f"sweep: {total} jobs, {len(counts['ok'])} ok, {len(counts['failed'])} failed, "
+        f"sweep: {jobs}, {len(counts['ok'])} ok, {len(counts['failed'])} failed, "
         f"{len(counts['skipped'])} skipped (already done) in {sweep_dir}"
     ]
     for job in counts["failed"][:shown]:

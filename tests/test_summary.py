@@ -19,7 +19,7 @@ from hydra.core.plugins import Plugins
 from hydra.plugins.launcher import Launcher
 
 from omniexp import run
-from omniexp.summary import count_jobs, job_stamps, outcome, result_line
+from omniexp.summary import count_jobs, job_stamps, outcome, result_line, sweep_lines
 
 METRICS = {
     "final_position_error": 0.00342,
@@ -140,6 +140,24 @@ def test_count_jobs_from_the_job_folders(tmp_path: Path) -> None:
     counts = count_jobs(before, job_stamps(tmp_path), failed_here={refused})
     assert counts == {"ok": [new], "failed": [bad, killed, refused], "skipped": [done]}
     assert old not in [j for jobs in counts.values() for j in jobs]  # not part of this launch
+
+
+def test_sweep_lines(tmp_path: Path) -> None:
+    jobs = [tmp_path / f"k3={k}" / "seed=0" for k in range(4)]
+    for job in jobs:
+        job.mkdir(parents=True)
+        (job / "status.json").write_text(json.dumps({"status": "failed", "error": "boom"}))
+    one = sweep_lines(tmp_path, {"ok": jobs[:1], "failed": [], "skipped": []})
+    assert one == [
+        f"sweep: 1 job, 1 ok, 0 failed, 0 skipped (already done) in {tmp_path}",
+        f"report: python -m omniexp.report {tmp_path}",
+    ]
+    lines = sweep_lines(tmp_path, {"ok": [], "failed": jobs, "skipped": []}, shown=2)
+    assert lines[1:4] == [
+        "  failed: k3=0/seed=0: boom",
+        "  failed: k3=1/seed=0: boom",
+        "  ... and 2 more failed jobs",
+    ]
 
 
 @pytest.mark.parametrize(

@@ -14,6 +14,7 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from omniexp.config import build_error, check_buffer_memory
 from omniexp.env.actions import ActionDefinition
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rewards import RewardTerm
@@ -36,11 +37,7 @@ def _instantiate(node: Any, key: str, kind: type) -> Any:
     try:
         obj = instantiate(node)
     except InstantiationException as exc:
-        cause = exc.__cause__
-        if isinstance(cause, ValueError):
-            raise ConfigError(str(cause)) from exc
-        first = str(exc).strip().splitlines()[0]
-        raise ConfigError(f"{key}: cannot build {node.get('_target_')!r}: {first}") from exc
+        raise build_error(exc, key, node) from exc
     if not isinstance(obj, kind):
         raise ConfigError(f"{key}: {node['_target_']} is not a {kind.__name__}")
     return obj
@@ -125,10 +122,7 @@ def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> DDPG:
             activation=n.activation,
         )
     except InstantiationException as exc:
-        cause = exc.__cause__
-        if isinstance(cause, ValueError):
-            raise ConfigError(str(cause)) from exc
-        raise ConfigError(f"agent: {str(exc).strip().splitlines()[0]}") from exc
+        raise build_error(exc, "agent", node) from exc
     if not isinstance(agent, DDPG):
         raise ConfigError(f"agent._target_: {node.get('_target_')} is not a DDPG-family agent")
     return agent
@@ -158,6 +152,7 @@ def make_buffer(cfg: DictConfig, obs_dim: int, act_dim: int) -> ReplayBuffer:
     size = int(cfg.agent.buffer_size)
     if size < 1:
         raise ConfigError(f"agent.buffer_size: must be >= 1, got {size}")
+    check_buffer_memory(size, 4 * (2 * obs_dim + act_dim + 2))  # ReplayBuffer's float32 rows
     return ReplayBuffer(size, obs_dim, act_dim)
 
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import inspect
 import math
+import os
 from collections.abc import Callable
 from typing import Any, get_args
 
@@ -88,6 +90,10 @@ def _int_ge(low: int) -> Callable[[Any], bool]:
     return lambda v: _is_int(v) and v >= low
 
 
+def _int_in(low: int, high: int) -> Callable[[Any], bool]:
+    return lambda v: _is_int(v) and low <= v <= high
+
+
 def _unit(v: Any) -> bool:
     return _is_num(v) and 0 < v <= 1
 
@@ -103,9 +109,14 @@ _BACKEND = _one_of("manual", "autograd")
 _DECAY_UNIT = _one_of("episode", "step")
 _OBJECTIVE = _one_of(*OBJECTIVES)
 
+#: Largest seed numpy's and torch's generators all accept (numpy's legacy seed is 32-bit).
+MAX_SEED = 2**32 - 1
+#: More torch threads than this oversubscribes the machine (and very many crash torch).
+MAX_TORCH_THREADS = 4 * (os.cpu_count() or 1)
+
 #: Checked when the key is present (TD3's keys only exist with agent=td3).
 RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
-    ("seed", _int_ge(0), "an integer >= 0"),
+    ("seed", _int_in(0, MAX_SEED), f"an integer in [0, {MAX_SEED}]"),
     ("env.dt", _gt(0), "> 0 (seconds)"),
     ("env.width", _gt(0), "> 0 (metres)"),
     ("env.height", _gt(0), "> 0 (metres)"),
@@ -117,7 +128,7 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("env.kinematics.body_radius", _gt(0), "> 0 (metres)"),
     ("env.kinematics.wheel_limit", _gt(0), "> 0 (rad/s)"),
     ("env.obstacles.count", _int_ge(0), "an integer >= 0"),
-    ("env.obstacles.layout_seed", _int_ge(0), "an integer >= 0"),
+    ("env.obstacles.layout_seed", _int_in(0, MAX_SEED), f"an integer in [0, {MAX_SEED}]"),
     ("env.obstacles.clearance", _ge(0), ">= 0 (metres)"),
     ("reward.scale", _gt(0), "> 0"),
     ("reward.r1", lambda v: _is_num(v) and v <= 0, "<= 0 (a penalty)"),
@@ -152,7 +163,11 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("trainer.eval_interval", _int_ge(0), "an integer >= 0 (0: only at the end)"),
     ("trainer.checkpoint_interval", _int_ge(0), "an integer >= 0 (0: only at the end)"),
     ("trainer.log_interval", _int_ge(1), "an integer >= 1"),
-    ("trainer.torch_threads", _int_ge(1), "an integer >= 1"),
+    (
+        "trainer.torch_threads",
+        _int_in(1, MAX_TORCH_THREADS),
+        f"an integer in [1, {MAX_TORCH_THREADS}] (4 x this machine's {os.cpu_count()} CPUs)",
+    ),
     ("trainer.objective", *_OBJECTIVE),
 )
 
@@ -261,3 +276,99 @@ def error_line(exc: BaseException) -> str:
         return f"{cause.full_key}: {message}"
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
     return " ".join(lines) if lines else type(exc).__name__
+
+
+def _source_key(node: Any, key: str, leaf: str) -> str:
+    """The key the user set for argument ``leaf`` of the node at ``key``: the node's own
+    ``key.leaf``, or the key its value interpolates (``k6: ${reward.k6}`` -> ``reward.k6``)."""
+    raw = OmegaConf.to_container(node, resolve=False) if isinstance(node, DictConfig) else node
+    value = raw.get(leaf) if isinstance(raw, dict) else None
+    if isinstance(value, str) and value.startswith("${") and value.endswith("}"):
+        inner = value[2:-1].strip()
+        if inner.replace(".", "").replace("_", "").isalnum():
+            return inner
+    return f"{key}.{leaf}"
+
+
+def _numeric_parameters(target: Any) -> set[str]:
+    try:
+        params = inspect.signature(target).parameters.values()
+    except (TypeError, ValueError):
+        return set()
+    numeric = ("float", "int", "float | None", "int | None")
+    return {
+        p.name for p in params if str(p.annotation) in numeric or type(p.default) in (int, float)
+    }
+
+
+def build_error(exc: BaseException, key: str, node: Any) -> ConfigError:
+    """One complete line for a ``_target_`` node at ``key`` that Hydra could not instantiate.
+
+    A constructor's own range check (``ValueError: k6: must be >= 0``) is reported under the
+    key the user set (the node's argument, or the key it interpolates); a text where a number
+    is expected under that argument; Hydra's blocklist under ``key._target_``; anything else
+    with every line of Hydra's message joined (they are cut mid-sentence otherwise).
+    """
+    get = node.get if isinstance(node, dict | DictConfig) else (lambda _k, _d=None: _d)
+    target = get("_target_")
+    cause = exc.__cause__
+    if isinstance(cause, ValueError) and not isinstance(cause, OmegaConfBaseException):
+        message = str(cause).strip().splitlines()[0] if str(cause).strip() else repr(cause)
+        named, sep, rest = message.partition(": ")
+        leaf = named.rsplit(".", 1)[-1]
+        if sep and " " not in named and get(leaf) is not None:
+            return ConfigError(f"{_source_key(node, key, leaf)}: {rest}")
+        return ConfigError(message)
+    lines = [
+        line.strip()
+        for line in str(exc).splitlines()
+        if line.strip() and not line.startswith("full_key:")
+    ]
+    text = " ".join(lines)
+    if "blocklisted" in text:
+        return ConfigError(
+            f"{key}._target_: {target!r} is refused: Hydra does not instantiate targets that "
+            "can run commands; name an omniexp class"
+        )
+    if isinstance(cause, TypeError):
+        try:
+            from hydra._internal.utils import _locate
+
+            numeric = _numeric_parameters(_locate(str(target)))
+        except Exception:
+            numeric = set()
+        for name in sorted(numeric):
+            value = get(name)
+            if isinstance(value, str):
+                return ConfigError(
+                    f"{_source_key(node, key, name)}: must be a number, got {value!r}"
+                )
+        return ConfigError(f"{key}: cannot build {target!r}: TypeError: {cause}")
+    return ConfigError(f"{key}: cannot build {target!r}: {text}")
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory [bytes], ``None`` where the OS does not say."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_buffer_memory(size: int, row_bytes: int) -> None:
+    """Refuse a replay buffer of ``size`` rows of ``row_bytes`` that does not fit in half the
+    physical memory (a checkpoint holds a second copy of it).
+
+    Raises:
+        ConfigError: naming ``agent.buffer_size``, the bytes it needs and the largest allowed.
+    """
+    memory = physical_memory()
+    if memory is None:
+        return
+    need, limit = size * row_bytes, memory // 2
+    if need > limit:
+        raise ConfigError(
+            f"agent.buffer_size: {size} transitions need {need} bytes ({need / 2**30:.1f} GiB); "
+            f"at most {limit // row_bytes} fit in half of this machine's {memory} bytes of "
+            "memory (a checkpoint holds a copy)"
+        )

@@ -13,3 +13,22 @@ class ConfigError(ValueError):
 
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be read or does not fit the run."""
+
+
+class RunDirError(ConfigError):
+    """A launch refused because of what its run folder holds (a run, another process's lock);
+    the folder is left exactly as it was."""
+
+
+class DiskFullError(OSError):
+    """A run file could not be written because the file system is full."""
+
+
+class TrainingInterrupted(BaseException):
+    """SIGINT or SIGTERM stopped training at a step boundary, after a checkpoint was written.
+
+    A BaseException, like KeyboardInterrupt: ``except Exception`` blocks let it through."""
+
+    def __init__(self, signum: int, step: int, checkpoint: str) -> None:
+        super().__init__(f"interrupted at step {step}")
+        self.signum, self.step, self.checkpoint = signum, step, checkpoint

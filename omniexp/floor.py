@@ -20,10 +20,10 @@ import time
 from pathlib import Path
 
 import hydra
-import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from omniexp.atomic import write_npy
 from omniexp.build import ConfigError, make_env
 from omniexp.config import register_resolvers, validate
 from omniexp.env.actions import WheelSpeeds
@@ -57,7 +57,7 @@ def floor(cfg: DictConfig) -> float:
         seed=int(cfg.seed),
         code_version=code_version(),
     )
-    np.save(run_dir / "final_path.npy", result.path)
+    write_npy(run_dir / "final_path.npy", result.path)
     write_json(run_dir / "metrics.json", metrics)
     write_json(run_dir / "status.json", {"status": "ok", "error": None, "wall_time_s": wall})
     return float(metrics["final_position_error"])

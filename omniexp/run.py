@@ -13,10 +13,11 @@ The training stack (torch, TensorBoard, matplotlib) is imported by :func:`train`
 
 from __future__ import annotations
 
-import json
+import contextlib
 import logging
 import os
 import random
+import signal
 import subprocess
 import sys
 import time
@@ -32,8 +33,26 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from omniexp.atomic import write_json as write_json
+from omniexp.atomic import write_npy
 from omniexp.config import error_line, register_resolvers, validate
-from omniexp.errors import CheckpointError, ConfigError
+from omniexp.errors import (
+    CheckpointError,
+    ConfigError,
+    DiskFullError,
+    RunDirError,
+    TrainingInterrupted,
+)
+from omniexp.rundir import (
+    CHECKPOINT,
+    RunLock,
+    check_argv,
+    check_launch,
+    dir_key,
+    finished,
+    record_extension,
+    unwritable_line,
+)
 from omniexp.runfiles import (
     config_differences,
     read_json,
@@ -78,13 +97,6 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write JSON atomically (temp file + rename)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
-    os.replace(tmp, path)
-
-
 def layout_record(cfg: DictConfig, env: OmniPoseEnv) -> dict[str, Any]:
     """What ``layout.json`` holds: map, obstacles, start, target, d0 and the layout seed."""
     return {
@@ -101,6 +113,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     import torch
 
     from omniexp.build import make_trainer
+    from omniexp.stop import stop_on_signals
     from omniexp.train.tblog import RunLogger
 
     torch.set_num_threads(int(cfg.trainer.torch_threads))
@@ -108,14 +121,17 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     seed_everything(seed)
     trainer = make_trainer(cfg, run_dir)
     env = trainer.env
-    # Everything is built and checked: only now touch the run directory.
-    write_json(run_dir / "layout.json", layout_record(cfg, env))
     resumed = bool(cfg.trainer.resume) and trainer.try_resume()
-    if not resumed:  # a resumed run keeps the record of the config it started with
+    # Everything is built, checked and loaded: only now touch the run directory.
+    write_json(run_dir / "layout.json", layout_record(cfg, env))
+    if resumed:  # a resumed run keeps the record of the config it started with
+        record_extension(cfg, run_dir, trainer.step)
+    else:
         write_resolved_config(run_dir, cfg)
     logger = RunLogger(run_dir / "tb", purge_step=trainer.purge_step)
     try:
-        metrics = trainer.train(logger)
+        with stop_on_signals(trainer):
+            metrics = trainer.train(logger)
         total_wall = trainer.wall_time
         metrics.update(
             wall_time_s=total_wall,
@@ -131,7 +147,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     finally:
         logger.close()
     trainer.write_evaluations(run_dir / "evaluations.jsonl")
-    np.save(run_dir / "final_path.npy", trainer.last_path)
+    write_npy(run_dir / "final_path.npy", trainer.last_path)
     write_json(run_dir / "metrics.json", metrics)
     return metrics
 
@@ -180,16 +196,49 @@ def _user_error(exc: BaseException, run_dir: Path, multirun: bool) -> NoReturn:
     sys.exit(2)
 
 
+def _interrupted(
+    signum: int, what: str, run_dir: Path, status_path: Path, started: float
+) -> NoReturn:
+    """Status ``interrupted``, one line saying where the run stopped and how to resume it,
+    exit 128 + signal (130 Ctrl-C, 143 SIGTERM)."""
+    from omniexp.stop import exit_code, resume_command
+
+    if (run_dir / CHECKPOINT).is_file():
+        overrides = [str(o) for o in HydraConfig.get().overrides.task]
+        line = f"{what}; resume with: {resume_command(overrides, run_dir)}"
+    else:
+        line = f"{what}; no checkpoint yet, nothing to resume"
+    _status(status_path, "interrupted", started, error=line)
+    print(line, file=sys.stderr)
+    sys.exit(exit_code(signum))
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
 def task(cfg: DictConfig) -> float:
-    """Hydra task: validate, train, write status.json; returns ``metrics[trainer.objective]``.
+    """Hydra task: lock the run folder, validate, check what the folder holds, train, write
+    status.json; returns ``metrics[trainer.objective]``.
 
-    A single run with a user error (bad value, bad checkpoint) prints one line and exits 2
-    without writing results. A sweep job records any failure in its status.json and raises, so
-    the launcher finishes the other jobs and Hydra reports the failure at the end.
+    A single run with a user error (bad value, bad checkpoint, a folder that holds another
+    run or is in use) prints one line and exits 2 without writing results. A sweep job records
+    any failure in its status.json (never over a finished run's, never in a folder it was
+    refused) and raises, so the launcher finishes the other jobs and Hydra reports the failure
+    at the end. Ctrl-C or SIGTERM checkpoints and exits 130 / 143 (see :mod:`omniexp.stop`).
     """
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
-    multirun = HydraConfig.get().mode == RunMode.MULTIRUN
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    multirun = hydra_cfg.mode == RunMode.MULTIRUN
+    try:
+        if not str(hydra_cfg.sweep.dir if multirun else hydra_cfg.run.dir).strip():
+            check_argv([f"{dir_key(multirun)}="])
+        lock = RunLock(run_dir).acquire(dir_key(multirun))
+    except RunDirError as exc:
+        _user_error(exc, run_dir, multirun)
+    with lock:
+        return _run(cfg, run_dir, multirun)
+
+
+def _run(cfg: DictConfig, run_dir: Path, multirun: bool) -> float:
+    """:func:`task`'s work, with the run folder locked."""
     status_path = run_dir / "status.json"
     if bool(cfg.trainer.skip_done):
         try:
@@ -201,12 +250,30 @@ def task(cfg: DictConfig) -> float:
     started = time.time()
     try:
         validate(cfg)
+        check_launch(cfg, run_dir, multirun)
         metrics = train(cfg, run_dir)
         value = _objective(cfg, metrics)
+    except RunDirError as exc:  # refused: the folder stays exactly as it was
+        _user_error(exc, run_dir, multirun)
     except USER_ERRORS as exc:
-        if multirun:
+        if multirun and not finished(run_dir):
             _status(status_path, "failed", started, error=error_line(exc))
         _user_error(exc, run_dir, multirun)
+    except TrainingInterrupted as exc:
+        what = f"interrupted at step {exc.step}; checkpoint at {exc.checkpoint}"
+        _interrupted(exc.signum, what, run_dir, status_path, started)
+    except KeyboardInterrupt:
+        ckpt = run_dir / CHECKPOINT
+        what = f"interrupted; last checkpoint at {ckpt}" if ckpt.is_file() else "interrupted"
+        _interrupted(signal.SIGINT, what, run_dir, status_path, started)
+    except DiskFullError as exc:
+        with contextlib.suppress(OSError):  # the disk is still full: status.json stays as was
+            _status(status_path, "failed", started, error=str(exc))
+        if multirun:
+            log.error("%s: %s", run_dir, exc)
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)
     except BaseException as exc:
         message = f"{type(exc).__name__}: {exc}".splitlines()[0]
         _status(status_path, "failed", started, error=message, traceback=traceback.format_exc())
@@ -227,6 +294,7 @@ def main() -> None:
     full_error = os.environ.get("HYDRA_FULL_ERROR") == "1"
     os.environ["HYDRA_FULL_ERROR"] = "1"  # let errors reach this handler, not Hydra's report
     try:
+        check_argv(sys.argv[1:])
         task()
     except (*USER_ERRORS, HydraException) as exc:
         if full_error:
@@ -236,6 +304,10 @@ def main() -> None:
     except Exception as exc:
         if full_error:
             raise
+        unwritable = unwritable_line(exc)  # e.g. Hydra's "Unable to configure handler 'file'"
+        if unwritable:
+            print(f"error: {unwritable}", file=sys.stderr)
+            sys.exit(2)
         print(f"error: {type(exc).__name__}: {exc}".splitlines()[0], file=sys.stderr)
         sys.exit(1)
 

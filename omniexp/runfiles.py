@@ -11,17 +11,24 @@ the tools that rebuild a run (robustness, inspect_run, the report).
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from omniexp.atomic import write_atomic
+
 RESOLVED_CONFIG = "resolved_config.yaml"
 HYDRA_CONFIG = Path(".hydra") / "config.yaml"
 #: Keys that change how a run is launched or shown, never what it computes.
 RUNTIME_KEYS = frozenset(
-    {"trainer.skip_done", "trainer.resume", "trainer.progress", "trainer.torch_threads"}
+    {
+        "trainer.skip_done",
+        "trainer.resume",
+        "trainer.overwrite",
+        "trainer.progress",
+        "trainer.torch_threads",
+    }
 )
 
 
@@ -44,11 +51,8 @@ def config_file(run_dir: Path) -> Path:
 
 def write_resolved_config(run_dir: Path, cfg: DictConfig) -> None:
     """Write ``cfg`` with every interpolation resolved to ``run_dir/resolved_config.yaml``
-    (atomically: temp file + rename)."""
-    path = run_dir / RESOLVED_CONFIG
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    os.replace(tmp, path)
+    (atomically)."""
+    write_atomic(run_dir / RESOLVED_CONFIG, OmegaConf.to_yaml(cfg, resolve=True))
 
 
 def read_resolved_config(run_dir: Path) -> dict[str, Any] | None:

@@ -179,6 +179,7 @@ class TrainerConfig:
     log_interval: int = MISSING
     resume: bool = MISSING
     skip_done: bool = MISSING
+    overwrite: bool = False
     objective: str = MISSING
     torch_threads: int = MISSING
     progress: bool = MISSING

@@ -8,6 +8,7 @@ checkpoint_interval: 10000     # checkpoint every N env steps (0: only at the en
 log_interval: 250
 resume: false                  # continue from checkpoints/last.pt in the run directory
 skip_done: false               # skip a job whose status.json says ok (re-run sweeps)
+overwrite: false               # delete the run already in the run directory, then train afresh
 objective: final_position_error   # metrics.json key the task returns (Optuna minimises it)
 torch_threads: 1
 progress: true

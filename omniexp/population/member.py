@@ -18,14 +18,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
-import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
 from omniexp.agents.ddpg import DDPG
+from omniexp.atomic import write_npy
 from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, validate
+from omniexp.errors import RunDirError
 from omniexp.run import USER_ERRORS, layout_record, seed_everything, write_json
+from omniexp.rundir import RunLock, check_launch, finished
 from omniexp.runfiles import write_resolved_config
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer
@@ -47,6 +49,7 @@ class Member:
     error: BaseException | None = None
     error_traceback: str | None = None
     metrics: dict[str, Any] = field(default_factory=dict)
+    lock: RunLock | None = None  # held from build_member until finish or fail
 
     @property
     def active(self) -> bool:
@@ -71,6 +74,8 @@ class Member:
         self.error_traceback = "".join(traceback.format_exception(exc))
         self.logger.close()
         write_failed_status(self.run_dir, exc, self.started)
+        if self.lock is not None:
+            self.lock.release()
 
     def finish(self, metrics: dict[str, Any], version: str) -> float:
         """After the loop: the single run's metrics, HParams, final checkpoint and files;
@@ -96,7 +101,7 @@ class Member:
         finally:
             self.logger.close()
         t.write_evaluations(self.run_dir / "evaluations.jsonl")
-        np.save(self.run_dir / "final_path.npy", t.last_path)
+        write_npy(self.run_dir / "final_path.npy", t.last_path)
         write_json(self.run_dir / "metrics.json", metrics)
         value = float(metrics[key])
         write_json(
@@ -109,12 +114,17 @@ class Member:
             },
         )
         self.metrics = metrics
+        if self.lock is not None:
+            self.lock.release()
         return value
 
 
 def write_failed_status(run_dir: Path, exc: BaseException, started: float) -> None:
     """``status.json`` of a failed job, as ``omniexp.run.task`` writes it: a user error as
-    its one line, anything else with its type and traceback."""
+    its one line, anything else with its type and traceback. A refused launch
+    (RunDirError) or a finished run's folder is left as it was."""
+    if isinstance(exc, RunDirError) or finished(run_dir):
+        return
     if isinstance(exc, USER_ERRORS):
         extra: dict[str, Any] = {"error": error_line(exc)}
     else:
@@ -133,6 +143,16 @@ def build_member(cfg: DictConfig, run_dir: Path) -> Member:
     ``omniexp.run.train`` does; write ``layout.json`` and open the TensorBoard writer."""
     started = time.time()
     validate(cfg)
+    lock = RunLock(run_dir).acquire("hydra.sweep.dir")
+    try:
+        return _build(cfg, run_dir, started, lock)
+    except BaseException:
+        lock.release()
+        raise
+
+
+def _build(cfg: DictConfig, run_dir: Path, started: float, lock: RunLock) -> Member:
+    check_launch(cfg, run_dir, multirun=True)
     torch.set_num_threads(int(cfg.trainer.torch_threads))
     seed = int(cfg.seed)
     seed_everything(seed)
@@ -152,4 +172,5 @@ def build_member(cfg: DictConfig, run_dir: Path) -> Member:
         logger=logger,
         started=started,
         rng_states=(torch.get_rng_state(), random.getstate()),
+        lock=lock,
     )

@@ -1,15 +1,14 @@
-"""Atomic checkpoints: write to a temporary file in the same folder, then rename."""
+"""Atomic checkpoints (through :func:`omniexp.atomic.write_atomic`) and their safe loading."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from omniexp.atomic import write_atomic
 from omniexp.errors import CheckpointError  # re-exported from here, as before
 
 #: What a checkpoint holds besides tensors and plain containers: numpy arrays (replay buffer,
@@ -22,32 +21,35 @@ _NUMPY_GLOBALS = [_NUMPY_CORE.multiarray._reconstruct, np.ndarray, np.dtype, byt
     getattr(np.dtypes, name) for name in dir(np.dtypes) if name.endswith("DType")
 ]
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
 
 def save_checkpoint(state: dict[str, Any], path: str | Path) -> None:
-    """Write ``state`` to ``path`` atomically: a crash leaves the previous file intact."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(state, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; a checkpoint is an ordinary file
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``state`` to ``path`` atomically: a crash or a full disk leaves the previous file
+    intact (a full disk raises :class:`~omniexp.errors.DiskFullError` naming ``path``)."""
+    write_atomic(path, lambda f: torch.save(state, f))
+
+
+def nonfinite_tensors(state: Any, prefix: str = "") -> list[str]:
+    """Keys of the floating-point tensors in a nested state dict that hold NaN or inf."""
+    if isinstance(state, torch.Tensor):
+        ok = not state.is_floating_point() or bool(torch.isfinite(state).all())
+        return [] if ok else [prefix]
+    if isinstance(state, dict):
+        items = list(state.items())
+    elif isinstance(state, list | tuple):
+        items = list(enumerate(state))
+    else:
+        return []
+    return [
+        bad for k, v in items for bad in nonfinite_tensors(v, f"{prefix}.{k}" if prefix else str(k))
+    ]
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint`.
 
     Raises:
-        CheckpointError: the file is missing, truncated or not a checkpoint.
+        CheckpointError: the file is missing, truncated, not a checkpoint, or holds NaN or
+            inf network or optimiser values.
     """
     path = Path(path)
     try:
@@ -62,4 +64,11 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         ) from exc
     if not isinstance(state, dict) or "format" not in state:
         raise CheckpointError(f"checkpoint {path}: not an omniexp checkpoint")
+    bad = nonfinite_tensors(state.get("agent"))
+    if bad:
+        more = f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""
+        raise CheckpointError(
+            f"checkpoint {path}: non-finite values in {', '.join(bad[:3])}{more}; "
+            "a run cannot continue from it (restore an earlier copy or train again)"
+        )
     return state

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import json
 import math
 import random
 import time
@@ -18,9 +17,16 @@ from tqdm import tqdm
 from omniexp.agents.ddpg import DDPG, NonFiniteError
 from omniexp.agents.noise import GaussianNoise
 from omniexp.agents.replay import ReplayBuffer
+from omniexp.atomic import write_jsonl
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.render import episode_figure
-from omniexp.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from omniexp.errors import TrainingInterrupted
+from omniexp.train.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    nonfinite_tensors,
+    save_checkpoint,
+)
 from omniexp.train.evaluate import EpisodeResult, actor_policy, run_episode
 from omniexp.train.selection import selection_score
 from omniexp.train.tblog import RunLogger
@@ -106,6 +112,7 @@ class Trainer:
         self.wall_time = 0.0
         self.best: dict[str, Any] | None = None  # {step, score, actor}: final_policy=best
         self.finished = False  # the final evaluation, HParams and checkpoint are written
+        self.stop_requested = 0  # a signal number: checkpoint and stop at the end of this step
 
     # -- state ---------------------------------------------------------------------------
 
@@ -164,7 +171,7 @@ class Trainer:
         event files hold every step the checkpoint covers. A state with non-finite network
         or optimiser values is refused: the previous checkpoint stays."""
         state = self.state_dict()
-        bad = _nonfinite_tensors(state["agent"])
+        bad = nonfinite_tensors(state["agent"])
         if bad:
             raise NonFiniteError(
                 f"non-finite values in {', '.join(bad[:4])} at env step {self.step}; "
@@ -289,6 +296,10 @@ class Trainer:
                 self.wall_time = time.perf_counter() - start
                 self.save(logger)
             bar.update(1)
+            if self.stop_requested:
+                self.wall_time = time.perf_counter() - start
+                self.save(logger)
+                raise TrainingInterrupted(self.stop_requested, self.step, str(self.ckpt_path))
         bar.close()
         if self.finished:
             return dict(self.last_eval)
@@ -399,22 +410,4 @@ class Trainer:
 
     def write_evaluations(self, path: str | Path) -> None:
         """All greedy evaluations so far as JSON lines."""
-        Path(path).write_text("".join(json.dumps(e) + "\n" for e in self.evaluations))
-
-
-def _nonfinite_tensors(state: Any, prefix: str = "") -> list[str]:
-    """Keys of the floating-point tensors in a nested state dict that hold NaN or inf."""
-    if isinstance(state, torch.Tensor):
-        ok = not state.is_floating_point() or bool(torch.isfinite(state).all())
-        return [] if ok else [prefix]
-    if isinstance(state, dict):
-        items = list(state.items())
-    elif isinstance(state, list | tuple):
-        items = list(enumerate(state))
-    else:
-        return []
-    return [
-        bad
-        for k, v in items
-        for bad in _nonfinite_tensors(v, f"{prefix}.{k}" if prefix else str(k))
-    ]
+        write_jsonl(path, self.evaluations)

@@ -301,6 +301,11 @@ def _numeric_parameters(target: Any) -> set[str]:
     }
 
 
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 def build_error(exc: BaseException, key: str, node: Any) -> ConfigError:
     """One complete line for a ``_target_`` node at ``key`` that Hydra could not instantiate.
 
@@ -318,7 +323,6 @@ def build_error(exc: BaseException, key: str, node: Any) -> ConfigError:
         leaf = named.rsplit(".", 1)[-1]
         if sep and " " not in named and get(leaf) is not None:
             return ConfigError(f"{_source_key(node, key, leaf)}: {rest}")
-        return ConfigError(message)
     lines = [
         line.strip()
         for line in str(exc).splitlines()
@@ -330,7 +334,7 @@ def build_error(exc: BaseException, key: str, node: Any) -> ConfigError:
             f"{key}._target_: {target!r} is refused: Hydra does not instantiate targets that "
             "can run commands; name an omniexp class"
         )
-    if isinstance(cause, TypeError):
+    if isinstance(cause, TypeError | ValueError):
         try:
             from hydra._internal.utils import _locate
 
@@ -343,7 +347,7 @@ def build_error(exc: BaseException, key: str, node: Any) -> ConfigError:
                 return ConfigError(
                     f"{_source_key(node, key, name)}: must be a number, got {value!r}"
                 )
-        return ConfigError(f"{key}: cannot build {target!r}: TypeError: {cause}")
+        return ConfigError(f"{key}: cannot build {target!r}: {_one_line(cause)}")
     return ConfigError(f"{key}: cannot build {target!r}: {text}")
 
 

@@ -64,7 +64,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         ) from exc
     if not isinstance(state, dict) or "format" not in state:
         raise CheckpointError(f"checkpoint {path}: not an omniexp checkpoint")
-    bad = nonfinite_tensors(state.get("agent"))
+    bad = nonfinite_tensors(state.get("agent"), "agent")
     if bad:
         more = f" (and {len(bad) - 3} more)" if len(bad) > 3 else ""
         raise CheckpointError(

@@ -88,7 +88,9 @@ def header(runs: pd.DataFrame, paths: Sequence[str], resamples: int) -> str:
         f"# omniexp report: {' '.join(paths)}",
         "",
         f"{len(runs)} runs ({counts.get('ok', 0)} ok, {counts.get('failed', 0)} failed, "
-        f"{counts.get('missing', 0)} missing) in {runs['group'].nunique()} configurations; "
+        f"{counts.get('missing', 0)} missing"
+        + (f", {counts['damaged']} damaged" if counts.get("damaged", 0) else "")
+        + f") in {runs.loc[runs['status'] != 'damaged', 'group'].nunique()} configurations; "
         f"grouped by: {', '.join(runs.attrs.get('varying', [])) or 'nothing varies'}.",
         "Seeds are the unit: per configuration n seeds, mean, std, IQM "
         f"(trim_mean 0.25), 95% percentile bootstrap CIs ({resamples} resamples).",
@@ -153,5 +155,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(report(args))
     except (ReportError, ValueError) as exc:
         print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # --out not writable (read-only, a file in the way, disk full)
+        where = exc.filename or args.out
+        print(f"error: --out: cannot write {where} ({exc.strerror or exc})", file=sys.stderr)
         return 2
     return 0

@@ -7,8 +7,9 @@ A run folder is any folder holding ``.hydra/config.yaml``. One row per run folde
 | ``run``         | folder relative to the given sweep dir (``str``)                     |
 | ``path``        | absolute folder (``str``)                                            |
 | ``status``      | ``ok``; ``failed`` (status.json says so); ``missing`` (no status.json |
-|                 | or no metrics.json)                                                  |
-| ``error``       | error text (failed, missing) or ``None``                             |
+|                 | or no metrics.json); ``damaged`` (a file of the run is unreadable or  |
+|                 | malformed: its metrics, curve and path are not used)                 |
+| ``error``       | error text (failed, missing), ``<file>: <reason>`` (damaged) or None |
 | ``seed``        | the run's ``seed`` (``int``)                                         |
 | ``group``       | ordered categorical label: the overrides that differ between groups  |
 | ``group_key``   | every grouping override, sorted and joined with ``,``                |
@@ -50,6 +51,18 @@ OBJECT_COLUMNS = ("curve", "layout", "final_path", "overrides")
 
 class ReportError(ValueError):
     """Bad report input; the message is one line naming what is wrong."""
+
+
+class DamagedFile(ValueError):
+    """One file of a run folder is unreadable or malformed: ``<file>: <reason>``."""
+
+    def __init__(self, name: str, reason: str) -> None:
+        super().__init__(f"{name}: {reason}")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
 
 
 def find_run_dirs(root: Path) -> list[Path]:
@@ -96,7 +109,11 @@ def is_ignored(key: str, extra: Iterable[str] = ()) -> bool:
 def read_config(run_dir: Path) -> dict[str, Any]:
     """The run's config (resolved where possible) as a nested dict: its own
     ``resolved_config.yaml``, else Hydra's ``.hydra/config.yaml``."""
-    cfg = OmegaConf.load(config_file(run_dir))
+    path = config_file(run_dir)
+    try:
+        cfg = OmegaConf.load(path)
+    except Exception as exc:
+        raise DamagedFile(path.relative_to(run_dir).as_posix(), _first_line(exc)) from exc
     try:
         data = OmegaConf.to_container(cfg, resolve=True)
     except Exception:
@@ -114,8 +131,13 @@ def read_overrides(run_dir: Path) -> tuple[str, ...]:
     path = run_dir / ".hydra" / "overrides.yaml"
     if not path.is_file():
         return ()
-    data = OmegaConf.to_container(OmegaConf.load(path))
-    return tuple(str(o) for o in data) if isinstance(data, list) else ()
+    try:
+        data = OmegaConf.to_container(OmegaConf.load(path))
+    except Exception as exc:
+        raise DamagedFile(".hydra/overrides.yaml", _first_line(exc)) from exc
+    if not (isinstance(data, list) and all(isinstance(o, str) for o in data)):
+        raise DamagedFile(".hydra/overrides.yaml", "not a list of overrides")
+    return tuple(data)
 
 
 def read_exclude_keys(run_dir: Path) -> tuple[str, ...]:
@@ -132,7 +154,17 @@ def read_curve(run_dir: Path) -> tuple[pd.DataFrame | None, str | None]:
     """Greedy evaluations: ``evaluations.jsonl``, else TensorBoard ``eval/*`` scalars."""
     path = run_dir / "evaluations.jsonl"
     if path.is_file():
-        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        rows = []
+        for number, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except ValueError:
+                raise DamagedFile(path.name, f"line {number} is not JSON (truncated?)") from None
+            if not (isinstance(row, dict) and isinstance(row.get("step"), int)):
+                raise DamagedFile(path.name, f"line {number} is not an evaluation with a step")
+            rows.append(row)
         if rows:
             return pd.DataFrame(rows).sort_values("step", ignore_index=True), path.name
     tb = run_dir / "tb"
@@ -162,11 +194,79 @@ def read_tensorboard_evals(log_dir: Path) -> pd.DataFrame | None:
     return frame.rename_axis("step").reset_index()
 
 
+#: metrics.json keys that must hold a number (or a boolean) when present.
+NUMERIC_METRICS = (
+    "final_position_error",
+    "min_distance",
+    "orientation_error_deg",
+    "success",
+    "collision",
+    "out_of_map",
+    "episode_length",
+    "path_length",
+    "wheel_speed_change",
+    "return",
+    "q_start",
+    "wall_time_s",
+    "steps_per_second",
+)
+
+
+def check_metrics(metrics: dict[str, Any]) -> None:
+    """Raise DamagedFile for a numeric metric of ``metrics.json`` that holds anything else."""
+    for key in NUMERIC_METRICS:
+        value = metrics.get(key)
+        if key in metrics and not isinstance(value, int | float):  # bool is an int
+            raise DamagedFile("metrics.json", f"{key} must be a number or boolean, got {value!r}")
+
+
+def read_final_path(run_dir: Path) -> np.ndarray | None:
+    """``final_path.npy`` as (T+1, 3) poses; ``None`` if absent; DamagedFile if unreadable."""
+    path = run_dir / "final_path.npy"
+    if not path.is_file():
+        return None
+    try:
+        poses = np.load(path, allow_pickle=False)
+    except Exception as exc:
+        raise DamagedFile(path.name, f"unreadable ({_first_line(exc)})") from exc
+    if poses.ndim != 2 or poses.shape[1] != 3 or not len(poses):
+        raise DamagedFile(path.name, f"must hold (T+1, 3) poses, got shape {poses.shape}")
+    return poses
+
+
 def read_run(run_dir: Path, root: Path) -> dict[str, Any]:
-    """One row of the runs frame (see the module docstring), without the group columns."""
+    """One row of the runs frame (see the module docstring), without the group columns.
+    A run with a damaged file is a ``damaged`` row naming the file and what is wrong."""
+    try:
+        return _read_run(run_dir, root)
+    except DamagedFile as exc:
+        return {
+            "run": _relative(run_dir, root),
+            "path": str(run_dir),
+            "status": "damaged",
+            "error": str(exc),
+            "seed": None,
+            "overrides": (),
+            "job_wall_time_s": math.nan,
+            "target_deg": None,
+            "curve": None,
+            "curve_source": None,
+            "layout": None,
+            "final_path": None,
+            "_exclude": (),
+        }
+
+
+def _relative(run_dir: Path, root: Path) -> str:
+    return run_dir.relative_to(root).as_posix() if run_dir != root else run_dir.name
+
+
+def _read_run(run_dir: Path, root: Path) -> dict[str, Any]:
     cfg = read_config(run_dir)
     status = read_json(run_dir / "status.json")
     metrics = read_json(run_dir / "metrics.json")
+    if metrics is not None:
+        check_metrics(metrics)
     if status is None:
         state, error = "missing", "no status.json (job not finished or killed)"
     elif status.get("status") != "ok":
@@ -176,7 +276,7 @@ def read_run(run_dir: Path, root: Path) -> dict[str, Any]:
     else:
         state, error = "ok", None
     row: dict[str, Any] = {
-        "run": run_dir.relative_to(root).as_posix() if run_dir != root else run_dir.name,
+        "run": _relative(run_dir, root),
         "path": str(run_dir),
         "status": state,
         "error": error,
@@ -192,9 +292,11 @@ def read_run(run_dir: Path, root: Path) -> dict[str, Any]:
         row.update({k: v for k, v in metrics.items() if k not in row})
     row["curve"], row["curve_source"] = read_curve(run_dir)
     row["layout"] = read_json(run_dir / "layout.json")
-    final_path = run_dir / "final_path.npy"
-    row["final_path"] = np.load(final_path) if final_path.is_file() else None
-    row["_exclude"] = read_exclude_keys(run_dir)
+    row["final_path"] = read_final_path(run_dir)
+    try:
+        row["_exclude"] = read_exclude_keys(run_dir)
+    except Exception as exc:
+        raise DamagedFile(".hydra/hydra.yaml", _first_line(exc)) from exc
     return row
 
 
@@ -217,15 +319,19 @@ def add_groups(runs: pd.DataFrame, ignore: Iterable[str] = ()) -> pd.DataFrame:
     for overrides, exclude in zip(runs["overrides"], runs["_exclude"], strict=True):
         keep = [o for o in overrides if not is_ignored(override_key(o), (*ignore, *exclude))]
         parsed.append({override_key(o): override_value(o) for o in keep})
-    order = list(dict.fromkeys(k for p in parsed for k in p))
-    varying = [k for k in order if len({p.get(k) for p in parsed}) > 1]
+    # A damaged run's overrides are unknown: they neither vary nor are common.
+    sound = [p for p, s in zip(parsed, runs["status"], strict=True) if s != "damaged"] or [{}]
+    order = list(dict.fromkeys(k for p in sound for k in p))
+    varying = [k for k in order if len({p.get(k) for p in sound}) > 1]
     runs = runs.copy()
     for key in order:
         runs[f"ov.{key}"] = [p.get(key) for p in parsed]
     runs["group_key"] = [",".join(f"{k}={v}" for k, v in sorted(p.items())) for p in parsed]
     labels = [
-        ",".join(f"{k}={p[k]}" for k in varying if k in p) or ("base" if varying else "all")
-        for p in parsed
+        "damaged"
+        if state == "damaged"
+        else ",".join(f"{k}={p[k]}" for k in varying if k in p) or ("base" if varying else "all")
+        for p, state in zip(parsed, runs["status"], strict=True)
     ]
     sort_of = {
         label: tuple(natural_key(p.get(k, "")) for k in varying)
@@ -234,7 +340,7 @@ def add_groups(runs: pd.DataFrame, ignore: Iterable[str] = ()) -> pd.DataFrame:
     categories = sorted(dict.fromkeys(labels), key=lambda label: sort_of[label])
     runs["group"] = pd.Categorical(labels, categories=categories, ordered=True)
     runs.attrs["varying"] = varying
-    runs.attrs["common"] = [f"{k}={parsed[0][k]}" for k in order if k not in varying]
+    runs.attrs["common"] = [f"{k}={sound[0][k]}" for k in order if k not in varying]
     return runs.drop(columns="_exclude")
 
 

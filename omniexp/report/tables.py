@@ -63,9 +63,13 @@ def summary_markdown(summary: pd.DataFrame, by: Sequence[str] = ("group",)) -> s
 
 
 def problems_markdown(runs: pd.DataFrame) -> str:
-    """The failed runs (with their error) and the missing runs, or a line saying none."""
+    """The failed runs (with their error), the missing runs and the damaged runs (file and
+    reason), or a line saying none."""
     parts = []
-    for state, title in (("failed", "Failed runs"), ("missing", "Missing runs")):
+    titles = (("failed", "Failed runs"), ("missing", "Missing runs"), ("damaged", "Damaged runs"))
+    for state, title in titles:
+        if state == "damaged" and not (runs["status"] == state).any():
+            continue  # listed only when there are some
         bad = runs[runs["status"] == state]
         if bad.empty:
             parts.append(f"{title}: none.")

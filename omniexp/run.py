@@ -4,8 +4,10 @@ One run writes into Hydra's run directory (``HydraConfig.get().runtime.output_di
 ``.hydra/`` (Hydra's config and overrides, rewritten on every launch), ``resolved_config.yaml``
 (the config this training ran with; kept on resume), ``layout.json`` (the obstacles), TensorBoard
 events, ``checkpoints/last.pt``, ``evaluations.jsonl``, ``metrics.json`` (the final greedy
-evaluation) and ``status.json`` (ok / failed, error, wall time). The task returns
-``metrics[trainer.objective]`` so Hydra's Optuna sweeper can minimise it.
+evaluation) and ``status.json`` (ok / failed / interrupted, error, wall time), each atomically
+(:mod:`omniexp.atomic`). What a launch may do with a folder that already holds a run, and the
+folder's lock, are :mod:`omniexp.rundir`'s. The task returns ``metrics[trainer.objective]``
+so Hydra's Optuna sweeper can minimise it.
 
 The training stack (torch, TensorBoard, matplotlib) is imported by :func:`train`, after
 :func:`~omniexp.config.validate` has passed: a bad config is reported at Hydra's start-up cost.

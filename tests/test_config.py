@@ -115,19 +115,20 @@ def test_schemas_type_every_group() -> None:
     assert cfg.agent.policy_delay == 2 and cfg.agent.gamma == 0.9  # TD3 keeps DDPG's values
 
 
-@pytest.mark.parametrize(
-    ("override", "key"),
-    [
-        ("env.dt=abc", "env.dt"),
-        ("seed=1.5", "seed"),
-        ("trainer.resume=maybe", "trainer.resume"),
-        ("agent.gamma=[1]", "agent.gamma"),
-        ("env.start=[a,2,0]", "env.start"),
-        ("env.foo=1", "env.foo"),
-        ("agent.policy_noise=0.1", "agent.policy_noise"),  # a TD3 key under agent=ddpg
-        ("network.actor_hidden=[32,x]", "network.actor_hidden"),
-    ],
-)
+#: (override, key the error names): caught by the schemas while composing.
+SCHEMA_ERRORS = [
+    ("env.dt=abc", "env.dt"),
+    ("seed=1.5", "seed"),
+    ("trainer.resume=maybe", "trainer.resume"),
+    ("agent.gamma=[1]", "agent.gamma"),
+    ("env.start=[a,2,0]", "env.start"),
+    ("env.foo=1", "env.foo"),
+    ("agent.policy_noise=0.1", "agent.policy_noise"),  # a TD3 key under agent=ddpg
+    ("network.actor_hidden=[32,x]", "network.actor_hidden"),
+]
+
+
+@pytest.mark.parametrize(("override", "key"), SCHEMA_ERRORS)
 def test_schemas_reject_wrong_types_and_unknown_keys(override: str, key: str) -> None:
     with pytest.raises(ConfigCompositionException) as info:
         composed(override)
@@ -141,61 +142,62 @@ def test_unknown_group_option_lists_the_allowed_ones() -> None:
     assert error_line(info.value) == f"reward: unknown option 'nope'; allowed: {allowed}"
 
 
-@pytest.mark.parametrize(
-    ("override", "key"),
-    [
-        ("env.dt=0", "env.dt"),
-        ("env.width=-1", "env.width"),
-        ("env.height=0", "env.height"),
-        ("env.d0=-0.5", "env.d0"),
-        ("env.max_episode_steps=0", "env.max_episode_steps"),
-        ("env.random_start_prob=1.5", "env.random_start_prob"),
-        ("env.kinematics.wheel_radius=0", "env.kinematics.wheel_radius"),
-        ("env.kinematics.body_radius=-0.1", "env.kinematics.body_radius"),
-        ("env.kinematics.wheel_limit=0", "env.kinematics.wheel_limit"),
-        ("env.kinematics.variant=fancy", "env.kinematics.variant"),
-        ("env.kinematics.wheel_angles_deg=[0,120]", "env.kinematics.wheel_angles_deg"),
-        ("env.obstacles.count=-1", "env.obstacles.count"),
-        ("env.obstacles.diameter_range=[2.5,1.5]", "env.obstacles.diameter_range"),
-        ("env.obstacles.clearance=-1", "env.obstacles.clearance"),
-        ("env.obstacles.explicit=[[5,5,0]]", "env.obstacles.explicit"),
-        ("env.obstacles.explicit=[5]", "env.obstacles.explicit"),
-        ("env.start=[0,2,0]", "env.start"),
-        ("env.target=[8,10.5,90]", "env.target"),
-        ("env.target=[8,7.2]", "env.target"),
-        ("env.width=5", "env.target"),  # the target (8, 7.2) now lies outside the map
-        ("reward.k3=-1", "reward.k3"),
-        ("reward.k4=-1", "reward.k4"),
-        ("reward.k5=-1", "reward.k5"),
-        ("reward.k6=-0.1", "reward.k6"),
-        ("reward.scale=0", "reward.scale"),
-        ("reward.r1=1000", "reward.r1"),
-        ("network.activation=sigmoid", "network.activation"),
-        ("network.critic_hidden=[32,0]", "network.critic_hidden"),
-        ("agent.actor_lr=0", "agent.actor_lr"),
-        ("agent.critic_lr=-1e-3", "agent.critic_lr"),
-        ("agent.gamma=0", "agent.gamma"),
-        ("agent.gamma=1.01", "agent.gamma"),
-        ("agent.tau=0", "agent.tau"),
-        ("agent.tau=2", "agent.tau"),
-        ("agent.batch_size=0", "agent.batch_size"),
-        ("agent.batch_size=20000", "agent.batch_size"),  # > agent.buffer_size
-        ("agent.learning_starts=-1", "agent.learning_starts"),
-        ("agent.grad_clip=0", "agent.grad_clip"),
-        ("agent.noise.kind=pink", "agent.noise.kind"),
-        ("agent.noise.decay=0", "agent.noise.decay"),
-        ("agent.noise.decay_unit=hour", "agent.noise.decay_unit"),
-        ("agent.noise.sigma0=-0.5", "agent.noise.sigma0"),
-        ("trainer.total_steps=0", "trainer.total_steps"),
-        ("trainer.eval_interval=-1", "trainer.eval_interval"),
-        ("trainer.log_interval=0", "trainer.log_interval"),
-        ("trainer.torch_threads=0", "trainer.torch_threads"),
-        ("trainer.objective=accuracy", "trainer.objective"),
-        ("seed=-1", "seed"),
-        ("+env.foo=1", "env.foo"),  # '+' adds keys past OmegaConf's struct flag
-        ("+state.scale=2", "state.scale"),
-    ],
-)
+#: (override, key the error names): caught by validate().
+VALUE_ERRORS = [
+    ("env.dt=0", "env.dt"),
+    ("env.width=-1", "env.width"),
+    ("env.height=0", "env.height"),
+    ("env.d0=-0.5", "env.d0"),
+    ("env.max_episode_steps=0", "env.max_episode_steps"),
+    ("env.random_start_prob=1.5", "env.random_start_prob"),
+    ("env.kinematics.wheel_radius=0", "env.kinematics.wheel_radius"),
+    ("env.kinematics.body_radius=-0.1", "env.kinematics.body_radius"),
+    ("env.kinematics.wheel_limit=0", "env.kinematics.wheel_limit"),
+    ("env.kinematics.variant=fancy", "env.kinematics.variant"),
+    ("env.kinematics.wheel_angles_deg=[0,120]", "env.kinematics.wheel_angles_deg"),
+    ("env.obstacles.count=-1", "env.obstacles.count"),
+    ("env.obstacles.diameter_range=[2.5,1.5]", "env.obstacles.diameter_range"),
+    ("env.obstacles.clearance=-1", "env.obstacles.clearance"),
+    ("env.obstacles.explicit=[[5,5,0]]", "env.obstacles.explicit"),
+    ("env.obstacles.explicit=[5]", "env.obstacles.explicit"),
+    ("env.start=[0,2,0]", "env.start"),
+    ("env.target=[8,10.5,90]", "env.target"),
+    ("env.target=[8,7.2]", "env.target"),
+    ("env.width=5", "env.target"),  # the target (8, 7.2) now lies outside the map
+    ("reward.k3=-1", "reward.k3"),
+    ("reward.k4=-1", "reward.k4"),
+    ("reward.k5=-1", "reward.k5"),
+    ("reward.k6=-0.1", "reward.k6"),
+    ("reward.scale=0", "reward.scale"),
+    ("reward.r1=1000", "reward.r1"),
+    ("network.activation=sigmoid", "network.activation"),
+    ("network.critic_hidden=[32,0]", "network.critic_hidden"),
+    ("agent.actor_lr=0", "agent.actor_lr"),
+    ("agent.critic_lr=-1e-3", "agent.critic_lr"),
+    ("agent.gamma=0", "agent.gamma"),
+    ("agent.gamma=1.01", "agent.gamma"),
+    ("agent.tau=0", "agent.tau"),
+    ("agent.tau=2", "agent.tau"),
+    ("agent.batch_size=0", "agent.batch_size"),
+    ("agent.batch_size=20000", "agent.batch_size"),  # > agent.buffer_size
+    ("agent.learning_starts=-1", "agent.learning_starts"),
+    ("agent.grad_clip=0", "agent.grad_clip"),
+    ("agent.noise.kind=pink", "agent.noise.kind"),
+    ("agent.noise.decay=0", "agent.noise.decay"),
+    ("agent.noise.decay_unit=hour", "agent.noise.decay_unit"),
+    ("agent.noise.sigma0=-0.5", "agent.noise.sigma0"),
+    ("trainer.total_steps=0", "trainer.total_steps"),
+    ("trainer.eval_interval=-1", "trainer.eval_interval"),
+    ("trainer.log_interval=0", "trainer.log_interval"),
+    ("trainer.torch_threads=0", "trainer.torch_threads"),
+    ("trainer.objective=accuracy", "trainer.objective"),
+    ("seed=-1", "seed"),
+    ("+env.foo=1", "env.foo"),  # '+' adds keys past OmegaConf's struct flag
+    ("+state.scale=2", "state.scale"),
+]
+
+
+@pytest.mark.parametrize(("override", "key"), VALUE_ERRORS)
 def test_validate_rejects_bad_values_in_one_line(override: str, key: str) -> None:
     cfg = composed(override)
     with pytest.raises(ConfigError) as info:

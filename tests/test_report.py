@@ -366,13 +366,13 @@ def test_report_over_real_sweep_with_failing_job(
     sweep = tmp_path / "sweep"
     sweep_args = ["reward.k3=5,10", "seed=0,1,-1", f"hydra.sweep.dir={sweep}"]
     proc = run_cli("-m", *TINY, *sweep_args, cwd=tmp_path)
-    assert "seed: must be an integer >= 0" in proc.stderr
+    assert "seed: must be an integer in [0, 4294967295]" in proc.stderr
     assert main([str(sweep), "--format", "paper", "--resamples", "200"]) == 0
     printed = capsys.readouterr().out
     assert "6 runs (4 ok, 2 failed, 0 missing) in 2 configurations; grouped by: reward.k3" in (
         printed
     )
-    assert printed.count("seed: must be an integer >= 0, got -1") == 2
+    assert printed.count("seed: must be an integer in [0, 4294967295], got -1") == 2
     assert "### Table 5\n\nnot available" in printed
     summary = pd.read_csv(sweep / "report" / "summary.csv")
     fpe = summary[summary["metric"] == "final_position_error"]

@@ -244,16 +244,17 @@ class _Killed(Exception):
     """Stands for a SIGKILL right after a checkpoint was written."""
 
 
-@pytest.mark.parametrize(
-    ("eval_interval", "kill_at"),
-    [
-        ("150", 50),  # before learning starts and before the first evaluation (empty path)
-        ("150", 100),  # learning, no evaluation yet
-        ("150", 400),  # between evaluations
-        ("150", 950),  # after the last periodic evaluation (900), before the final one
-        ("0", 500),  # no periodic evaluations at all
-    ],
-)
+#: (trainer.eval_interval, step after whose checkpoint the run dies, where that is).
+KILL_POINTS = [
+    ("150", 50, "before learning starts and before the first evaluation (empty path)"),
+    ("150", 100, "learning, no evaluation yet"),
+    ("150", 400, "between evaluations"),
+    ("150", 950, "after the last periodic evaluation (900), before the final one"),
+    ("0", 500, "no periodic evaluations at all"),
+]
+
+
+@pytest.mark.parametrize(("eval_interval", "kill_at"), [k[:2] for k in KILL_POINTS])
 def test_resume_from_a_checkpoint_at_any_point_of_the_run(
     reference: Path,
     tmp_path: Path,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import json
 import math
 import random
 import time
@@ -19,10 +18,17 @@ from tqdm import tqdm
 from omniexp.agents.ddpg import TD3, NonFiniteError
 from omniexp.agents.noise import GaussianNoise
 from omniexp.agents.replay import ReplayBuffer
+from omniexp.atomic import write_jsonl
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.render import episode_figure
 from omniexp.env.tasks import episode_set
-from omniexp.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from omniexp.errors import TrainingInterrupted
+from omniexp.train.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    nonfinite_tensors,
+    save_checkpoint,
+)
 from omniexp.train.evaluate import EpisodeResult, Policy, actor_policy, run_episode
 from omniexp.train.protocol import SUMMARY_KEYS, Tolerance, run_set, validation_score
 from omniexp.train.selection import selection_score
@@ -138,6 +144,7 @@ class Trainer:
                 "set trainer.eval_episodes >= 1"
             )
         self.finished = False  # the final evaluation, HParams and checkpoint are written
+        self.stop_requested = 0  # a signal number: checkpoint and stop at the end of this step
 
     # -- state ---------------------------------------------------------------------------
 
@@ -198,7 +205,7 @@ class Trainer:
         event files hold every step the checkpoint covers. A state with non-finite network
         or optimiser values is refused: the previous checkpoint stays."""
         state = self.state_dict()
-        bad = _nonfinite_tensors(state["agent"])
+        bad = nonfinite_tensors(state["agent"])
         if bad:
             raise NonFiniteError(
                 f"non-finite values in {', '.join(bad[:4])} at env step {self.step}; "
@@ -359,6 +366,10 @@ class Trainer:
             if self.due(self.s.log_interval):
                 bar.set_postfix(self._postfix(sps), refresh=False)
             bar.update(1)
+            if self.stop_requested:
+                self.wall_time = time.perf_counter() - start
+                self.save(logger)
+                raise TrainingInterrupted(self.stop_requested, self.step, str(self.ckpt_path))
         bar.close()
         if self.finished:
             return dict(self.last_eval)
@@ -503,10 +514,9 @@ class Trainer:
         """All greedy evaluations so far as JSON lines; the shipped policy's test episodes,
         one row each, beside them in ``test_episodes.jsonl``."""
         path = Path(path)
-        path.write_text("".join(json.dumps(e) + "\n" for e in self.evaluations))
+        write_jsonl(path, self.evaluations)
         if self.test_rows:
-            rows = "".join(json.dumps(r) + "\n" for r in self.test_rows)
-            path.with_name("test_episodes.jsonl").write_text(rows)
+            write_jsonl(path.with_name("test_episodes.jsonl"), self.test_rows)
 
 
 class StepRate:
@@ -529,21 +539,3 @@ def _numeric(metrics: dict[str, Any]) -> dict[str, float]:
 def _test_tags(test: dict[str, Any]) -> dict[str, float]:
     """``test_<key>`` metrics as TensorBoard ``test/<key>`` scalars."""
     return {f"test/{k.removeprefix('test_')}": v for k, v in _numeric(test).items()}
-
-
-def _nonfinite_tensors(state: Any, prefix: str = "") -> list[str]:
-    """Keys of the floating-point tensors in a nested state dict that hold NaN or inf."""
-    if isinstance(state, torch.Tensor):
-        ok = not state.is_floating_point() or bool(torch.isfinite(state).all())
-        return [] if ok else [prefix]
-    if isinstance(state, dict):
-        items = list(state.items())
-    elif isinstance(state, list | tuple):
-        items = list(enumerate(state))
-    else:
-        return []
-    return [
-        bad
-        for k, v in items
-        for bad in _nonfinite_tensors(v, f"{prefix}.{k}" if prefix else str(k))
-    ]

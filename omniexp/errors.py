@@ -6,6 +6,8 @@ Torch-free, so the command line can report a bad config without importing the tr
 
 from __future__ import annotations
 
+from omegaconf.errors import OmegaConfBaseException
+
 
 class ConfigError(ValueError):
     """A configuration value that is out of range, of the wrong type, or unknown."""
@@ -32,3 +34,7 @@ class TrainingInterrupted(BaseException):
     def __init__(self, signum: int, step: int, checkpoint: str) -> None:
         super().__init__(f"interrupted at step {step}")
         self.signum, self.step, self.checkpoint = signum, step, checkpoint
+
+
+#: Errors in what the user asked for, as opposed to bugs.
+USER_ERRORS = (ConfigError, CheckpointError, OmegaConfBaseException)

@@ -15,7 +15,7 @@ noise) on a set of test episodes (omniexp/env/tasks.py):
 
 ``--policy`` is the run's shipped policy by default (``best`` for a
 ``trainer.final_policy=best`` run, else ``last``). ``--controller reference`` drives the
-classical reference controller (omniexp/env/reference.py, the floor) on exactly the same
+classical reference controller (omniexp/controllers/reference.py, the floor) on exactly the same
 episodes instead, ending on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
 
 Per run it writes ``evaluation.json`` (``evaluation_reference.json`` for the controller, so
@@ -38,10 +38,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.build import ConfigError, make_env
 from omniexp.config import register_resolvers
+from omniexp.env.rollout import Policy
 from omniexp.env.tasks import TaskError, episode_set
 from omniexp.errors import CheckpointError
 from omniexp.runfiles import config_file
-from omniexp.train.evaluate import Policy
 from omniexp.train.protocol import Tolerance, run_set
 
 POLICIES = ("best", "last")
@@ -59,9 +59,9 @@ COLUMNS = (
 def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str) -> Policy:
     """The run's actor as obs (obs_dim,) -> action (act_dim,) in [-1, 1]; ``best`` needs a
     ``trainer.final_policy=best`` checkpoint."""
+    from omniexp.agents.networks import actor_policy
     from omniexp.build import make_agent
     from omniexp.train.checkpoint import load_checkpoint
-    from omniexp.train.evaluate import actor_policy
 
     state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
     agent = make_agent(cfg, obs_dim, act_dim)
@@ -113,8 +113,8 @@ def evaluate_run(
         float(t.get("goal_position_tol", 0.02)), float(t.get("goal_orientation_tol_deg", 1.0))
     )
     if controller == "reference":
+        from omniexp.controllers.reference import ReferenceController, reference_terminations
         from omniexp.env.actions import WheelSpeeds
-        from omniexp.env.reference import ReferenceController, reference_terminations
 
         env.action_def = WheelSpeeds()  # it commands wheel speeds, whatever the preset
         env.action_space = env.action_def.space(env.kinematics)

@@ -7,9 +7,9 @@ same tables. Sweeps work the same way::
 
     python -m omniexp.floor -m env.obstacles.layout_seed=range(0,10)
 
-The controller (:class:`omniexp.env.reference.ReferenceController`) reads the true pose; the
+The controller (:class:`omniexp.controllers.reference.ReferenceController`) reads the true pose; the
 episode ends on collision, on leaving the map, or once the pose is reached
-(:func:`omniexp.env.reference.reference_terminations`), whatever ``termination`` says: the
+(:func:`omniexp.controllers.reference.reference_terminations`), whatever ``termination`` says: the
 paper's distance-increase rule never fires for a controller whose distance only decreases.
 """
 
@@ -23,15 +23,16 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from omniexp.atomic import write_npy
+from omniexp.atomic import write_json, write_npy
 from omniexp.build import ConfigError, make_env
 from omniexp.config import register_resolvers, validate
+from omniexp.controllers.reference import reference_terminations, run_reference
 from omniexp.env.actions import WheelSpeeds
-from omniexp.env.reference import reference_terminations, run_reference
-from omniexp.run import CONFIG_DIR, code_version, layout_record, write_json
+from omniexp.paths import code_version, config_dir
+from omniexp.runfiles import layout_record
 
 
-@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="config")
 def floor(cfg: DictConfig) -> float:
     """Run the reference controller once; returns the final position error [m]."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)

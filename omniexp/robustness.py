@@ -29,10 +29,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.build import ConfigError, make_env
 from omniexp.config import register_resolvers
+from omniexp.env.rollout import run_episode
 from omniexp.evaluate import load_policy
 from omniexp.runfiles import config_file
 from omniexp.train.checkpoint import CheckpointError
-from omniexp.train.evaluate import run_episode
 
 POLICIES = ("best", "last")
 #: "within goal": the precision targets of docs/results.md (m, deg).

@@ -18,7 +18,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import random
 import signal
 import sys
 import time
@@ -27,18 +26,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 import hydra
-import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import HydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
 from omniexp.atomic import write_json as write_json
 from omniexp.atomic import write_npy
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import (
-    CheckpointError,
+    USER_ERRORS,
     ConfigError,
     DiskFullError,
     RunDirError,
@@ -58,39 +55,19 @@ from omniexp.rundir import (
 )
 from omniexp.runfiles import (
     config_differences,
+    layout_record,
     read_json,
     read_resolved_config,
+    seed_everything,
     write_resolved_config,
 )
 from omniexp.summary import finish_sweep, run_finished, run_started
 
 if TYPE_CHECKING:
-    from omniexp.env.omni_pose_env import OmniPoseEnv
+    pass
 
 CONFIG_DIR = config_dir()
-#: Errors in what the user asked for, as opposed to bugs.
-USER_ERRORS = (ConfigError, CheckpointError, OmegaConfBaseException)
 log = logging.getLogger(__name__)
-
-
-def seed_everything(seed: int) -> None:
-    """Seed python, numpy's legacy global RNG and torch (the trainer has its own Generator)."""
-    import torch
-
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
-
-def layout_record(cfg: DictConfig, env: OmniPoseEnv) -> dict[str, Any]:
-    """What ``layout.json`` holds: map, obstacles, start, target, d0 and the layout seed."""
-    return {
-        **env.world.to_dict(),
-        "start": list(cfg.env.start),
-        "target": list(cfg.env.target),
-        "d0": float(cfg.env.d0),
-        "layout_seed": int(cfg.env.obstacles.layout_seed),
-    }
 
 
 def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:

@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from omniexp.atomic import write_atomic
+
+if TYPE_CHECKING:
+    from omniexp.env.omni_pose_env import OmniPoseEnv
 
 RESOLVED_CONFIG = "resolved_config.yaml"
 HYDRA_CONFIG = Path(".hydra") / "config.yaml"
@@ -83,3 +87,25 @@ def config_differences(stored: dict[str, Any], current: dict[str, Any]) -> list[
         for key in sorted(a.keys() | b.keys())
         if key not in RUNTIME_KEYS and a.get(key, "<absent>") != b.get(key, "<absent>")
     ]
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python, numpy's legacy global RNG and torch (the trainer has its own Generator)."""
+    import random
+
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def layout_record(cfg: DictConfig, env: OmniPoseEnv) -> dict[str, Any]:
+    """What ``layout.json`` holds: map, obstacles, start, target, d0 and the layout seed."""
+    return {
+        **env.world.to_dict(),
+        "start": list(cfg.env.start),
+        "target": list(cfg.env.target),
+        "d0": float(cfg.env.d0),
+        "layout_seed": int(cfg.env.obstacles.layout_seed),
+    }

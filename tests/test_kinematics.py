@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from omniexp.sim.angles import wrap_angle
 from omniexp.sim.kinematics import (
     Kinematics,
     forward_matrix,
     integrate_body_velocity,
     inverse_jacobian,
-    wrap_angle,
 )
 
 R, L = 0.04, 0.125

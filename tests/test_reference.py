@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import omniexp  # noqa: F401  (registers the env id)
+from omniexp.controllers.reference import ReferenceController, reference_terminations, run_reference
 from omniexp.env.actions import Heading
 from omniexp.env.omni_pose_env import OmniPoseEnv
-from omniexp.env.reference import ReferenceController, reference_terminations, run_reference
 from omniexp.env.terminations import OnCollision, OnOutOfMap
 from omniexp.sim.kinematics import Kinematics
 

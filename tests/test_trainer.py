@@ -19,8 +19,8 @@ from tensorboard.plugins.hparams import metadata as hp_metadata
 from omniexp.agents.ddpg import NonFiniteError
 from omniexp.build import make_env, make_trainer
 from omniexp.config import register_resolvers
+from omniexp.env.rollout import run_episode
 from omniexp.run import train
-from omniexp.train.evaluate import run_episode
 from omniexp.train.tblog import RunLogger
 
 #: metrics.json keys that measure the machine, not the run.

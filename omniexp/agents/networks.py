@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -81,3 +82,13 @@ class Critic(nn.Module):
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs, action], dim=-1))
+
+
+def actor_policy(actor: torch.nn.Module) -> Callable[[np.ndarray], np.ndarray]:
+    """The greedy policy of an actor network: obs (obs_dim,) -> action (act_dim,) in [-1, 1]."""
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return actor(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+
+    return policy

@@ -29,6 +29,7 @@ from omniexp.env.terminations import (
     TerminationRule,
 )
 from omniexp.env.transition import Transition
+from omniexp.sim.angles import wrap
 from omniexp.sim.kinematics import DEFAULT_DT, Kinematics
 from omniexp.sim.world import DEFAULT_CLEARANCE, World, sample_obstacles
 
@@ -55,10 +56,6 @@ def paper_terminations() -> dict[str, TerminationRule]:
         "out_of_map": OnOutOfMap(),
         "distance_increase": DistanceIncrease(),
     }
-
-
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -373,7 +370,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self._path = [self._pose]
         info = {
             "distance": distance,
-            "orientation_error_deg": math.degrees(_wrap(ttheta - theta)),
+            "orientation_error_deg": math.degrees(wrap(ttheta - theta)),
             "pose": np.array(self._pose),
             "layout_seed": self.layout_seed,
         }
@@ -411,7 +408,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         in_region = distance <= self.d0
         self._set_pose(pose)
         wheels = np.array(wheel_tuple)
-        orientation_error = _wrap(ttheta - theta)
+        orientation_error = wrap(ttheta - theta)
         t = Transition(
             prev_pose=prev_array,
             pose=self._pose_array,
@@ -419,7 +416,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             prev_distance=math.hypot(prev[0] - tx, prev[1] - ty),
             distance=distance,
             orientation_error=orientation_error,
-            orientation_change=_wrap(theta - prev[2]),
+            orientation_change=wrap(theta - prev[2]),
             collided=collided,
             out_of_map=out_of_map,
             in_region=in_region,

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 from gymnasium import spaces
 
+from omniexp.sim.angles import wrap
 from omniexp.sim.world import World
 
 #: Positions are observed clipped to the map grown by this margin [m].
@@ -94,10 +95,6 @@ class StateDefinition:
         raise NotImplementedError
 
 
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
-
-
 def _xy_bounds(world: World) -> tuple[list[float], list[float]]:
     m = POSITION_MARGIN
     return [-m, -m], [world.width + m, world.height + m]
@@ -126,7 +123,7 @@ class PoseState(StateDefinition):
     def _raw(
         self, x: float, y: float, theta: float, target: tuple[float, float, float]
     ) -> list[float]:
-        return [x, y, _wrap(theta)]
+        return [x, y, wrap(theta)]
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = _xy_bounds(world)
@@ -192,7 +189,7 @@ class GoalRelativeState(StateDefinition):
         dx, dy = target[0] - x, target[1] - y
         c, s = math.cos(theta), math.sin(theta)
         dx_body, dy_body = c * dx + s * dy, -s * dx + c * dy
-        dtheta = _wrap(target[2] - theta)
+        dtheta = wrap(target[2] - theta)
         out = [dx_body, dy_body, dtheta, x, y]
         if self.fine_position_scale > 0:
             out += [

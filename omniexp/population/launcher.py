@@ -156,7 +156,7 @@ def _failed(ret: JobReturn, exc: BaseException) -> JobReturn:
 
 
 def _run_population(ctx: _Launch, indices: Sequence[int]) -> list[JobReturn]:
-    from omniexp.run import code_version
+    from omniexp.paths import code_version
 
     rets: list[JobReturn] = []
     members: list[tuple[JobReturn, Member]] = []

@@ -22,13 +22,12 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from omniexp.agents.ddpg import DDPG
-from omniexp.atomic import write_npy
+from omniexp.atomic import write_json, write_npy
 from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, validate
-from omniexp.errors import RunDirError
-from omniexp.run import USER_ERRORS, layout_record, seed_everything, write_json
+from omniexp.errors import USER_ERRORS, RunDirError
 from omniexp.rundir import RunLock, check_launch, finished
-from omniexp.runfiles import write_resolved_config
+from omniexp.runfiles import layout_record, seed_everything, write_resolved_config
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer
 

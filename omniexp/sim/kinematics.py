@@ -43,11 +43,6 @@ DEFAULT_WHEEL_LIMIT = 5.0 * np.pi  # rad/s, paper Table 1 (actor output 5 pi tan
 DEFAULT_DT = 0.1  # s
 
 
-def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles [rad] to [-pi, pi] elementwise, via atan2(sin, cos)."""
-    return np.arctan2(np.sin(angle), np.cos(angle))
-
-
 def inverse_jacobian(wheel_radius: float, body_radius: float, alphas: np.ndarray) -> np.ndarray:
     """Exact inverse kinematics J, shape (3, 3): wheel speeds = J @ (v_x, v_y, omega).
 

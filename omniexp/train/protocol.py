@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from omniexp.env.omni_pose_env import OmniPoseEnv
+from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
-from omniexp.train.evaluate import Policy, run_episode
 
 
 @dataclass(frozen=True)

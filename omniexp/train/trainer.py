@@ -16,11 +16,13 @@ import torch
 from tqdm import tqdm
 
 from omniexp.agents.ddpg import TD3, NonFiniteError
+from omniexp.agents.networks import actor_policy
 from omniexp.agents.noise import GaussianNoise
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.atomic import write_jsonl
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.render import episode_figure
+from omniexp.env.rollout import EpisodeResult, Policy, run_episode
 from omniexp.env.tasks import episode_set
 from omniexp.errors import TrainingInterrupted
 from omniexp.train.checkpoint import (
@@ -29,7 +31,6 @@ from omniexp.train.checkpoint import (
     nonfinite_tensors,
     save_checkpoint,
 )
-from omniexp.train.evaluate import EpisodeResult, Policy, actor_policy, run_episode
 from omniexp.train.protocol import SUMMARY_KEYS, Tolerance, run_set, validation_score
 from omniexp.train.selection import selection_score
 from omniexp.train.tblog import RunLogger

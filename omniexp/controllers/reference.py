@@ -50,12 +50,9 @@ import numpy as np
 
 from omniexp.env.actions import WheelSpeeds
 from omniexp.env.omni_pose_env import OmniPoseEnv
+from omniexp.env.rollout import EpisodeResult, run_episode
 from omniexp.env.terminations import OnCollision, OnOutOfMap, PoseReached, TerminationRule
-from omniexp.train.evaluate import EpisodeResult, run_episode
-
-
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
+from omniexp.sim.angles import wrap
 
 
 def _positive(key: str, value: float) -> float:
@@ -197,7 +194,7 @@ class ReferenceController:
         vx, vy = self.velocity()
         theta = float(env.pose[2])
         c, s = math.cos(theta), math.sin(theta)
-        omega = self.k_orientation * _wrap(float(env.target[2]) - theta)
+        omega = self.k_orientation * wrap(float(env.target[2]) - theta)
         wheels = env.kinematics.inverse_one(c * vx + s * vy, -s * vx + c * vy, omega)
         limit = env.kinematics.wheel_limit
         peak = max(abs(w) for w in wheels)

@@ -1,31 +1,18 @@
-"""Greedy (noise-free) evaluation episodes and the metrics ``metrics.json`` reports."""
+"""One episode of a policy in the env (greedy evaluation, the reference controller) and the
+metrics ``metrics.json`` reports for it."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from omniexp.env.omni_pose_env import OmniPoseEnv
 
-if TYPE_CHECKING:
-    import torch
-
 Policy = Callable[[np.ndarray], np.ndarray]
-
-
-def actor_policy(actor: torch.nn.Module) -> Policy:
-    """The greedy policy of an actor network: obs (obs_dim,) -> action (act_dim,) in [-1, 1]."""
-    import torch  # here, not at the top: the reference controller's episodes need no torch
-
-    def policy(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return actor(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
-
-    return policy
 
 
 @dataclass

@@ -1,0 +1,1 @@
+"""Classical controllers: the reference pose controller, the floor for learned ones."""

@@ -48,6 +48,7 @@ class TaskConfig:
     layout: str = "fixed"
     min_target_distance: float = 1.0
     pose_margin: float = 0.2
+    obstacle_curriculum_episodes: int = 0  # > 0: random layouts grow from 0 to all obstacles
 
 
 @dataclass

@@ -129,3 +129,24 @@ def test_randomized_tasks_resume_bit_for_bit(
     ]
     low, high = LAYOUT_SEEDS["test"]
     assert len(rows) == 20 and all(low <= r["layout_seed"] < high for r in rows)
+
+
+def test_the_obstacle_curriculum_grows_training_layouts_and_resumes() -> None:
+    cfg = compose_tiny(*RANDOM, "env.task.obstacle_curriculum_episodes=8")
+    env = make_env(cfg)
+    env.reset(seed=1)  # training task 0
+    counts = [len(env.world.obstacles)]
+    for _ in range(11):
+        env.reset()
+        counts.append(len(env.world.obstacles))
+    assert counts == [round(4 * min(1, k / 8)) for k in range(12)]
+    assert counts[0] == 0 and counts[-1] == 4
+    state = env.get_state()
+    again = make_env(cfg)
+    again.reset(seed=99)
+    again.set_state(state)
+    env.reset(), again.reset()
+    np.testing.assert_array_equal(env.world.obstacles, again.world.obstacles)
+    # evaluation episodes always have every obstacle
+    tasks = episode_set(env.task_distribution, env.configured_task, 1, 5, "validation")
+    assert all(len(t.obstacles) == 4 for t in tasks)

@@ -29,3 +29,4 @@ task:                          # each episode's layout, start, target (omniexp/e
   layout: fixed                # fixed: layout_seed | random: a new layout each episode
   min_target_distance: 1.0     # m between a random start or target and the other
   pose_margin: 0.2             # m a random pose keeps from walls and obstacles
+  obstacle_curriculum_episodes: 0   # > 0: random layouts grow from 0 to all obstacles over N episodes

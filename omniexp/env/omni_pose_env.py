@@ -281,6 +281,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = self.state_def.bind(self.world)
         self.action_space = self.action_def.space(self.kinematics)
 
+        self._train_tasks = 0  # training tasks drawn so far (the obstacle curriculum)
         self._pose: Pose = (float(self.start[0]), float(self.start[1]), float(self.start[2]))
         self._pose_array = np.array(self._pose)
         self._steps = 0
@@ -352,8 +353,13 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
                 self.random_start_prob > 0 and self.np_random.random() < self.random_start_prob
             )
             task = self.task_distribution.sample(
-                self.np_random, self._configured, "train", random_start=exploring
+                self.np_random,
+                self._configured,
+                "train",
+                random_start=exploring,
+                obstacle_count=self.task_distribution.curriculum_count(self._train_tasks),
             )
+            self._train_tasks += 1
         self._apply_task(task if task is not None else self._configured)
         x, y, theta = (float(v) for v in self.start)
         if (
@@ -477,6 +483,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             "layout_seed": self.layout_seed,
             "configured_start": self._configured.start.copy(),
             "configured_target": self._configured.target.copy(),
+            "train_tasks": self._train_tasks,
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -487,6 +494,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self._region_entered = bool(state["region_entered"])
         path = np.asarray(state["path"], dtype=float).reshape(-1, 3)
         self._path = [(px, py, pt) for px, py, pt in path.tolist()]
+        self._train_tasks = int(state.get("train_tasks", 0))
         if "obstacles" in state:
             self._configured = replace(
                 self._configured,

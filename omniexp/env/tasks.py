@@ -96,6 +96,9 @@ class TaskDistribution:
         obstacle_count, diameter_range: the random layouts' obstacles (paper: 4, 1.5-2.5 m).
         min_target_distance: [m] between a random start or target and the other.
         pose_margin: [m] a random pose's disc keeps from walls and obstacles.
+        obstacle_curriculum_episodes: > 0: training episode k of a random-layout task has
+            round(obstacle_count * min(1, k / this)) obstacles (from none up to all);
+            evaluation episodes always have all. 0: off.
     """
 
     start: str = "fixed"
@@ -108,12 +111,18 @@ class TaskDistribution:
     diameter_range: tuple[float, float] = (1.5, 2.5)
     min_target_distance: float = 1.0
     pose_margin: float = 0.2
+    obstacle_curriculum_episodes: int = 0
 
     def __post_init__(self) -> None:
         for part in ("start", "target", "layout"):
             value = getattr(self, part)
             if value not in PARTS:
                 raise TaskError(f"env.task.{part}: must be one of fixed, random, got {value!r}")
+        if not self.obstacle_curriculum_episodes >= 0:
+            raise TaskError(
+                "env.task.obstacle_curriculum_episodes: must be >= 0 (0: off), got "
+                f"{self.obstacle_curriculum_episodes}"
+            )
         if not self.pose_margin >= 0:
             raise TaskError(f"env.task.pose_margin: must be >= 0 (metres), got {self.pose_margin}")
         reach = self.robot_radius + self.pose_margin
@@ -125,6 +134,14 @@ class TaskDistribution:
                 f"env.task.pose_margin), got {self.min_target_distance}"
             )
 
+    def curriculum_count(self, episode: int) -> int | None:
+        """Obstacles of training episode ``episode`` (0-based) under the curriculum, ``None``
+        without one."""
+        n = self.obstacle_curriculum_episodes
+        if n <= 0 or self.layout != "random":
+            return None
+        return round(self.obstacle_count * min(1.0, episode / n))
+
     @property
     def randomizes(self) -> bool:
         """Whether a training episode's task differs from the configured one."""
@@ -133,10 +150,11 @@ class TaskDistribution:
     def world(self, obstacles: np.ndarray) -> World:
         return World(self.width, self.height, obstacles, self.robot_radius)
 
-    def layout_obstacles(self, layout_seed: int) -> np.ndarray:
-        """The random-layout generator's obstacles (K, 3) for ``layout_seed``."""
+    def layout_obstacles(self, layout_seed: int, count: int | None = None) -> np.ndarray:
+        """The random-layout generator's obstacles (K, 3) for ``layout_seed``; ``count``
+        obstacles (default ``obstacle_count``)."""
         return sample_obstacles(
-            count=self.obstacle_count,
+            count=self.obstacle_count if count is None else count,
             diameter_range=self.diameter_range,
             width=self.width,
             height=self.height,
@@ -152,10 +170,12 @@ class TaskDistribution:
         split: Split = "train",
         random_start: bool = False,
         layout_seed: int | None = None,
+        obstacle_count: int | None = None,
     ) -> Task:
         """One task drawn from ``rng``; ``fixed`` supplies the parts that are ``fixed``.
         ``random_start`` forces a random start (evaluation episodes, exploring starts);
-        ``layout_seed`` takes that layout of the random-layout generator.
+        ``layout_seed`` takes that layout of the random-layout generator;
+        ``obstacle_count`` overrides how many obstacles a random layout has (curriculum).
 
         Raises:
             TaskError: no free start or target was found on the layout.
@@ -166,7 +186,7 @@ class TaskDistribution:
         elif self.layout == "random":
             low, high = LAYOUT_SEEDS[split]
             seed = int(low + rng.integers(high - low))
-            obstacles = self.layout_obstacles(seed)
+            obstacles = self.layout_obstacles(seed, obstacle_count)
         else:
             seed, obstacles = fixed.layout_seed, fixed.obstacles
         world = self.world(obstacles)

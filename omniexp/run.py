@@ -79,6 +79,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     from omniexp.train.tblog import RunLogger
 
     torch.set_num_threads(int(cfg.trainer.torch_threads))
+    version = code_version()  # the code that starts the run, not whatever is checked out at its end
     seed = int(cfg.seed)
     seed_everything(seed)
     trainer = make_trainer(cfg, run_dir)
@@ -102,7 +103,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             episodes=trainer.episode,
             seed=seed,
             resumed=resumed,
-            code_version=code_version(),
+            code_version=version,
         )
         numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
         trainer.finish(logger, OmegaConf.to_container(cfg, resolve=True), numeric)  # type: ignore[arg-type]

@@ -31,6 +31,13 @@ DEFAULT_METRICS = (
     "return",
     "episode_length",
     "path_length",
+    # the test set (runs with the evaluation protocol; absent columns are left out)
+    "test_within_goal_rate",
+    "test_success_rate",
+    "test_collision_rate",
+    "test_out_of_map_rate",
+    "test_position_error_median",
+    "test_orientation_error_deg_median",
 )
 
 

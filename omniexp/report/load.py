@@ -1,6 +1,7 @@
 """Read run folders (one per training run or sweep job) into one pandas DataFrame.
 
-A run folder is any folder holding ``.hydra/config.yaml``. One row per run folder:
+A run folder is any folder holding ``.hydra/config.yaml`` or ``resolved_config.yaml``. One row
+per run folder:
 
 | column          | content                                                              |
 |-----------------|----------------------------------------------------------------------|
@@ -66,10 +67,13 @@ def _first_line(exc: BaseException) -> str:
 
 
 def find_run_dirs(root: Path) -> list[Path]:
-    """Every folder at or below ``root`` holding ``.hydra/config.yaml``, sorted."""
-    if (root / ".hydra" / "config.yaml").is_file():
+    """Every folder at or below ``root`` holding ``.hydra/config.yaml`` or a run's own
+    ``resolved_config.yaml`` (e.g. the run summaries committed under ``results/``), sorted."""
+    if (root / ".hydra" / "config.yaml").is_file() or (root / "resolved_config.yaml").is_file():
         return [root]
-    return sorted(p.parent.parent for p in root.rglob(".hydra/config.yaml"))
+    found = {p.parent.parent for p in root.rglob(".hydra/config.yaml")}
+    found |= {p.parent for p in root.rglob("resolved_config.yaml")}
+    return sorted(found)
 
 
 def expand_paths(patterns: Sequence[str]) -> list[Path]:
@@ -355,7 +359,9 @@ def load_runs(paths: Sequence[str | Path], ignore: Iterable[str] = ()) -> pd.Dat
     for root in dict.fromkeys(roots):
         run_dirs = find_run_dirs(root)
         if not run_dirs:
-            raise ReportError(f"{root}: no run folders (folders with .hydra/config.yaml)")
+            raise ReportError(
+                f"{root}: no run folders (folders with .hydra/config.yaml or resolved_config.yaml)"
+            )
         prefix = f"{root.name}/" if len(roots) > 1 else ""
         for run_dir in run_dirs:
             row = read_run(run_dir, root)

@@ -1,0 +1,3 @@
+- experiment=any_pose
+- seed=1
+- trainer.progress=false

@@ -1,0 +1,4 @@
+- experiment=best
+- seed=0
+- trainer.progress=false
+- trainer.eval_images=false

@@ -1,0 +1,4 @@
+- experiment=best
+- seed=1
+- trainer.progress=false
+- trainer.eval_images=false

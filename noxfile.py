@@ -107,6 +107,17 @@ REPRODUCE = [
     ("ablation", "omniexp.run", ["ablation=glob(a*,exclude=[a9*,a10*,a11*])", "seed=range(2,5)"]),
     ("select_best", "omniexp.run", ["ablation=a9_select_best", "seed=range(0,10)"]),
     ("budget", "omniexp.run", ["ablation=a10_budget", "seed=range(0,10)"]),
+    # under the evaluation protocol (test episodes from random starts, held-out layouts):
+    # experiment=best and its any-start variant on the paper's map, the any-pose policy with
+    # and without the obstacle curriculum
+    ("protocol_best", "omniexp.run", ["experiment=best", "seed=range(0,2)"]),
+    ("protocol_any_start", "omniexp.run", ["experiment=paper_map_any_start", "seed=range(0,4)"]),
+    ("any_pose", "omniexp.run", ["experiment=any_pose", "seed=range(0,2)"]),
+    (
+        "any_pose_curriculum",
+        "omniexp.run",
+        ["experiment=any_pose", "env.task.obstacle_curriculum_episodes=500", "seed=range(0,2)"],
+    ),
 ]
 #: Sweeps that share a folder with another one (name -> folder under multirun/reproduce).
 SWEEP_FOLDER = {"best": "ablation", "select_best": "ablation", "budget": "ablation"}

@@ -1,0 +1,6 @@
+- experiment=best
+- env.random_start_prob=1.0
+- agent.buffer_size=100000
+- seed=2
+- trainer.progress=false
+- trainer.eval_images=false

@@ -43,6 +43,7 @@ import numpy as np
 import pandas as pd
 from omegaconf import OmegaConf
 
+from omniexp.config import OBJECTIVES
 from omniexp.runfiles import RUNTIME_KEYS, config_file, flatten_config, read_json
 
 #: Override keys that never distinguish configurations.
@@ -198,22 +199,9 @@ def read_tensorboard_evals(log_dir: Path) -> pd.DataFrame | None:
     return frame.rename_axis("step").reset_index()
 
 
-#: metrics.json keys that must hold a number (or a boolean) when present.
-NUMERIC_METRICS = (
-    "final_position_error",
-    "min_distance",
-    "orientation_error_deg",
-    "success",
-    "collision",
-    "out_of_map",
-    "episode_length",
-    "path_length",
-    "wheel_speed_change",
-    "return",
-    "q_start",
-    "wall_time_s",
-    "steps_per_second",
-)
+#: metrics.json keys that must hold a number (or a boolean) when present: the keys a run can
+#: return as its objective.
+NUMERIC_METRICS = OBJECTIVES
 
 
 def check_metrics(metrics: dict[str, Any]) -> None:

@@ -69,7 +69,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Set by the state definition (``state`` config group), a float32 ``Box``. Angles are wrapped
     to [-pi, pi]; positions are clipped to the map grown by 1 m. With ``normalize=true`` every
-    entry is mapped affinely from these bounds to [-1, 1]. Obstacles are never observed (Eq. 5).
+    entry is mapped affinely from these bounds to [-1, 1]. The paper's states leave obstacles out
+    (Eq. 5); ``goal_obstacles`` senses the nearest ones.
 
     | state             | entries                                       | bounds (raw)          |
     |-------------------|-----------------------------------------------|-----------------------|
@@ -78,6 +79,10 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``pose_sincos``   | x, y [m], sin theta, cos theta                | x, y as xy; +-1       |
     | ``goal_relative`` | dx_b, dy_b [m] (target offset in the robot    | +-(diagonal + 1);     |
     |                   | frame), wrap(theta_t - theta) [rad], x, y [m] | +-pi; x, y as xy      |
+    |                   | (+ optional fine tanh(offset / scale) terms)  | +-1                   |
+    | ``goal_obstacles``| goal_relative, then per nearest obstacle      | as goal_relative;     |
+    |                   | (``n_obstacles``): the body-frame vector to   | +-sensing_range; 0..1 |
+    |                   | its surface (<= range) [m], a proximity       |                       |
 
     ## Action space
 
@@ -113,8 +118,13 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Starting state
 
-    ``reset`` puts the robot at ``start`` (default (2, 2, 0 deg), section 4.1); ``options``
-    may set new ``start`` / ``target`` poses as (x [m], y [m], theta [deg]). The layout stays.
+    ``reset`` starts the episode's task (omniexp/env/tasks.py): by default the configured one,
+    the robot at ``start`` (default (2, 2, 0 deg), section 4.1) on the configured layout;
+    with ``task`` (``env.task``: start / target / layout each ``fixed`` or ``random``) a task
+    drawn from the env's seeded ``np_random`` — a random free start, a random free target at
+    least ``min_target_distance`` away, a new layout from the training range of layout seeds.
+    ``options`` may set new configured ``start`` / ``target`` poses as (x [m], y [m],
+    theta [deg]), or give ``task``, a :class:`~omniexp.env.tasks.Task` for this episode only.
 
     ## Episode end
 
@@ -163,6 +173,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     beyond L); ``random_start_prob`` (in [0, 1]: the chance that an episode starts from a
     uniformly drawn collision-free pose with a uniform orientation instead of ``start`` —
     exploring starts, 0 in the paper presets; drawn from the env's seeded ``np_random``);
+    ``task`` (a :class:`~omniexp.env.tasks.TaskDistribution` or the ``env.task`` mapping);
     ``render_mode`` (None or ``"rgb_array"``). Bad values raise ValueError naming the
     config key.
     """

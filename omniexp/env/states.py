@@ -2,7 +2,8 @@
 
 Each maps a pose (x [m], y [m], theta [rad], unwrapped) and the target pose to a float32
 vector and declares its gymnasium Box. Angles are wrapped to [-pi, pi] before they are
-observed. Obstacles are never observed (paper Eq. 5): a run trains on one fixed layout.
+observed. The paper's states leave obstacles out (Eq. 5), so a run with them trains on one
+fixed layout; :class:`GoalObstaclesState` senses the nearest obstacles, for any layout.
 
 ``normalize=True`` (off in the paper presets) rescales positions to [-1, 1] by the map size
 and angles by pi, so the networks see inputs of order 1.

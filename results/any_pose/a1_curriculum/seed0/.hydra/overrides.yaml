@@ -1,0 +1,5 @@
+- experiment=any_pose
+- env.task.obstacle_curriculum_episodes=500
+- seed=0
+- trainer.progress=false
+- trainer.eval_images=false

@@ -29,7 +29,7 @@ from omniexp.config import register_resolvers, validate
 from omniexp.controllers.reference import reference_terminations, run_reference
 from omniexp.env.actions import WheelSpeeds
 from omniexp.paths import code_version, config_dir
-from omniexp.runfiles import layout_record
+from omniexp.runfiles import layout_record, write_status
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="config")
@@ -60,7 +60,7 @@ def floor(cfg: DictConfig) -> float:
     )
     write_npy(run_dir / "final_path.npy", result.path)
     write_json(run_dir / "metrics.json", metrics)
-    write_json(run_dir / "status.json", {"status": "ok", "error": None, "wall_time_s": wall})
+    write_status(run_dir, "ok", time.time() - wall, error=None)
     return float(metrics["final_position_error"])
 
 

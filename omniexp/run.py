@@ -32,7 +32,6 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from omniexp.atomic import write_json as write_json
-from omniexp.atomic import write_npy
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import (
     USER_ERRORS,
@@ -54,12 +53,15 @@ from omniexp.rundir import (
     unwritable_line,
 )
 from omniexp.runfiles import (
+    add_run_metrics,
     config_differences,
     layout_record,
     read_json,
     read_resolved_config,
     seed_everything,
     write_resolved_config,
+    write_results,
+    write_status,
 )
 from omniexp.summary import finish_sweep, run_finished, run_started
 
@@ -95,23 +97,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     try:
         with stop_on_signals(trainer):
             metrics = trainer.train(logger)
-        total_wall = trainer.wall_time
-        metrics.update(
-            wall_time_s=total_wall,
-            steps_per_second=trainer.step / max(total_wall, 1e-9),
-            env_steps=trainer.step,
-            episodes=trainer.episode,
-            seed=seed,
-            resumed=resumed,
-            code_version=version,
-        )
-        numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
+        numeric = add_run_metrics(metrics, trainer, seed, resumed, version)
         trainer.finish(logger, OmegaConf.to_container(cfg, resolve=True), numeric)  # type: ignore[arg-type]
     finally:
         logger.close()
-    trainer.write_evaluations(run_dir / "evaluations.jsonl")
-    write_npy(run_dir / "final_path.npy", trainer.last_path)
-    write_json(run_dir / "metrics.json", metrics)
+    write_results(run_dir, trainer, metrics)
     return metrics
 
 
@@ -123,7 +113,7 @@ def _objective(cfg: DictConfig, metrics: dict[str, Any]) -> float:
 
 
 def _status(path: Path, status: str, started: float, **extra: Any) -> None:
-    write_json(path, {"status": status, "wall_time_s": time.time() - started, **extra})
+    write_status(path.parent, status, started, **extra)
 
 
 def _finished_objective(cfg: DictConfig, run_dir: Path) -> float | None:

@@ -11,6 +11,7 @@ the tools that rebuild a run (robustness, inspect_run, the report).
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +22,7 @@ from omniexp.atomic import write_atomic
 
 if TYPE_CHECKING:
     from omniexp.env.omni_pose_env import OmniPoseEnv
+    from omniexp.train.trainer import Trainer
 
 RESOLVED_CONFIG = "resolved_config.yaml"
 HYDRA_CONFIG = Path(".hydra") / "config.yaml"
@@ -109,3 +111,44 @@ def layout_record(cfg: DictConfig, env: OmniPoseEnv) -> dict[str, Any]:
         "d0": float(cfg.env.d0),
         "layout_seed": int(cfg.env.obstacles.layout_seed),
     }
+
+
+# -- a run's wrap-up: the records every kind of run writes the same way ---------------------
+
+
+def write_status(run_dir: Path, status: str, started: float, **extra: Any) -> None:
+    """``status.json``: ``status`` (ok / failed / interrupted), the wall time since
+    ``started`` (``time.time()``) [s] and ``extra`` (error, traceback, objective)."""
+    from omniexp.atomic import write_json
+
+    write_json(
+        run_dir / "status.json", {"status": status, "wall_time_s": time.time() - started, **extra}
+    )
+
+
+def add_run_metrics(
+    metrics: dict[str, Any], trainer: Trainer, seed: int, resumed: bool, version: str
+) -> dict[str, float]:
+    """Add what ``metrics.json`` says of the run itself (wall time [s], steps/s, env steps,
+    episodes, seed, resumed, code version) to the final evaluation's ``metrics`` in place;
+    returns its numeric entries (for HParams)."""
+    metrics.update(
+        wall_time_s=trainer.wall_time,
+        steps_per_second=trainer.step / max(trainer.wall_time, 1e-9),
+        env_steps=trainer.step,
+        episodes=trainer.episode,
+        seed=int(seed),
+        resumed=bool(resumed),
+        code_version=version,
+    )
+    return {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
+
+
+def write_results(run_dir: Path, trainer: Trainer, metrics: dict[str, Any]) -> None:
+    """``evaluations.jsonl`` (and ``test_episodes.jsonl``), ``final_path.npy`` and
+    ``metrics.json``, each atomically."""
+    from omniexp.atomic import write_json, write_npy
+
+    trainer.write_evaluations(run_dir / "evaluations.jsonl")
+    write_npy(run_dir / "final_path.npy", trainer.last_path)
+    write_json(run_dir / "metrics.json", metrics)

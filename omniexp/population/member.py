@@ -22,12 +22,19 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from omniexp.agents.ddpg import DDPG
-from omniexp.atomic import write_json, write_npy
+from omniexp.atomic import write_json
 from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, validate
 from omniexp.errors import USER_ERRORS, RunDirError
 from omniexp.rundir import RunLock, check_launch, finished
-from omniexp.runfiles import layout_record, seed_everything, write_resolved_config
+from omniexp.runfiles import (
+    add_run_metrics,
+    layout_record,
+    seed_everything,
+    write_resolved_config,
+    write_results,
+    write_status,
+)
 from omniexp.train.tblog import RunLogger
 from omniexp.train.trainer import Trainer
 
@@ -81,37 +88,19 @@ class Member:
         returns the objective (``metrics[trainer.objective]``). ``metrics`` is the final
         evaluation's dict and is updated in place."""
         t = self.trainer
-        metrics.update(  # in place, as run.train does: it is also the trainer's last_eval
-            wall_time_s=t.wall_time,
-            steps_per_second=t.step / max(t.wall_time, 1e-9),
-            env_steps=t.step,
-            episodes=t.episode,
-            seed=int(self.cfg.seed),
-            resumed=False,
-            code_version=version,
-        )
+        # in place, as run.train does: it is also the trainer's last_eval
+        numeric = add_run_metrics(metrics, t, int(self.cfg.seed), False, version)
         key = str(self.cfg.trainer.objective)
         if key not in metrics:
             raise ConfigError(f"trainer.objective: {key!r} is not a metrics.json key")
-        numeric = {k: float(v) for k, v in metrics.items() if isinstance(v, bool | int | float)}
         try:
             with self.own_rng():
                 t.finish(self.logger, self.container, numeric)
         finally:
             self.logger.close()
-        t.write_evaluations(self.run_dir / "evaluations.jsonl")
-        write_npy(self.run_dir / "final_path.npy", t.last_path)
-        write_json(self.run_dir / "metrics.json", metrics)
+        write_results(self.run_dir, t, metrics)
         value = float(metrics[key])
-        write_json(
-            self.run_dir / "status.json",
-            {
-                "status": "ok",
-                "error": None,
-                "wall_time_s": time.time() - self.started,
-                "objective": value,
-            },
-        )
+        write_status(self.run_dir, "ok", self.started, error=None, objective=value)
         self.metrics = metrics
         if self.lock is not None:
             self.lock.release()
@@ -131,10 +120,7 @@ def write_failed_status(run_dir: Path, exc: BaseException, started: float) -> No
             "error": f"{type(exc).__name__}: {exc}".splitlines()[0],
             "traceback": "".join(traceback.format_exception(exc)),
         }
-    write_json(
-        run_dir / "status.json",
-        {"status": "failed", "wall_time_s": time.time() - started, **extra},
-    )
+    write_status(run_dir, "failed", started, **extra)
 
 
 def build_member(cfg: DictConfig, run_dir: Path) -> Member:

@@ -35,7 +35,7 @@ hydra:
       override_dirname:
         kv_sep: "="
         item_sep: ","
-        exclude_keys: [seed, trainer.skip_done, trainer.resume, trainer.progress, hydra.launcher.n_jobs]
+        exclude_keys: [seed, trainer.skip_done, trainer.resume, trainer.overwrite, trainer.progress, hydra.launcher.n_jobs]
   callbacks:
     # a -m sweep ends with: jobs ok / failed / skipped and the report command
     sweep_summary:

@@ -112,6 +112,11 @@ REPRODUCE = [
     # and without the obstacle curriculum
     ("protocol_best", "omniexp.run", ["experiment=best", "seed=range(0,2)"]),
     ("protocol_any_start", "omniexp.run", ["experiment=paper_map_any_start", "seed=range(0,4)"]),
+    (
+        "protocol_any_start_300k",
+        "omniexp.run",
+        ["experiment=paper_map_any_start", "trainer.total_steps=300000", "seed=range(0,4)"],
+    ),
     ("any_pose", "omniexp.run", ["experiment=any_pose", "seed=range(0,2)"]),
     (
         "any_pose_curriculum",

@@ -1,0 +1,7 @@
+- experiment=any_pose
+- env.task.obstacle_curriculum_episodes=500
+- reward.r1=-10
+- reward.r2=-10
+- seed=0
+- trainer.progress=false
+- trainer.eval_images=false

@@ -1,0 +1,5 @@
+- experiment=paper_map_any_start
+- trainer.total_steps=300000
+- seed=2
+- trainer.progress=false
+- trainer.eval_images=false

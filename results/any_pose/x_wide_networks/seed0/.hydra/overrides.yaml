@@ -1,0 +1,9 @@
+- experiment=any_pose
+- env.task.obstacle_curriculum_episodes=500
+- network.actor_hidden=[256,256]
+- network.critic_hidden=[256,256]
+- network.activation=relu
+- trainer.total_steps=300000
+- seed=0
+- trainer.progress=false
+- trainer.eval_images=false

@@ -523,8 +523,9 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
                     layout_seed=int(state["layout_seed"]),
                 )
             )
-        self.start = np.asarray(state["start"], dtype=float).copy()
-        self.target = np.asarray(state["target"], dtype=float)
+        else:  # a checkpoint written before task distributions: the configured layout
+            self.start = np.asarray(state["start"], dtype=float).copy()
+            self.target = np.asarray(state["target"], dtype=float)
         if "np_random" in state:
             self.np_random.bit_generator.state = state["np_random"]
 

@@ -362,9 +362,10 @@ class Trainer:
                 self.learn()
             if ended is not None:
                 self.end_episode(logger, ended)
-            sps = rate.tick(self.step) if self.due(self.s.log_interval) else 0.0
+            log_due = self.due(self.s.log_interval)
+            sps = rate.tick(self.step) if log_due else 0.0
             self.after_step(logger, sps, start)
-            if self.due(self.s.log_interval):
+            if log_due:
                 bar.set_postfix(self._postfix(sps), refresh=False)
             bar.update(1)
             if self.stop_requested:
@@ -487,7 +488,9 @@ class Trainer:
         paper episode and test set are returned (``selected_step`` says which policy), the
         last policy's kept as ``last_<key>`` and ``last_test_*``."""
         last = self.evaluate(logger)
-        last_test, last_rows = self._protocol("test", self.agent.act, self.test)
+        # the actor module, as omniexp.evaluate drives it: the same kernels on every CPU
+        # (agent.act runs the manual backend's, which may round differently)
+        last_test, last_rows = self._protocol("test", actor_policy(self.agent.actor), self.test)
         if self.s.final_policy != "best" or self.best is None:
             last.update(last_test)
             logger.scalars(_test_tags(last_test), self.step)

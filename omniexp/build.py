@@ -103,7 +103,7 @@ def make_env(
 
 
 #: Keys of the ``agent`` group that configure the loop, not the learner's constructor.
-LOOP_KEYS = ("batch_size", "buffer_size", "learning_starts", "noise")
+LOOP_KEYS = ("batch_size", "buffer_size", "learning_starts", "noise", "her")
 
 
 def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> TD3:
@@ -208,6 +208,7 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
     paper's evaluation episode (always from ``env.start``), one for the validation and test
     sets, the agent, its replay buffer, noise and loop settings."""
     from omniexp.env.tasks import TaskError
+    from omniexp.train.hindsight import Hindsight
     from omniexp.train.trainer import Trainer
 
     env = make_env(cfg)
@@ -226,6 +227,7 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
             run_dir=run_dir,
             seed=int(cfg.seed),
             protocol_env=make_env(cfg, evaluation=True),
+            hindsight=Hindsight(env, int(cfg.agent.her.goals), str(cfg.agent.her.strategy)),
         )
     except (TaskError, ValueError) as exc:
         if isinstance(exc, ConfigError):

@@ -178,6 +178,14 @@ class NoiseConfig:
 
 
 @dataclass
+class HerConfig:
+    """Hindsight relabelling (omniexp/train/hindsight.py): copies per transition, 0 = off."""
+
+    goals: int = 0
+    strategy: str = "future"  # future | final
+
+
+@dataclass
 class AgentConfig:
     """DDPG (Table 3): learner constructor arguments plus the loop's buffer/batch/noise."""
 
@@ -193,6 +201,7 @@ class AgentConfig:
     buffer_size: int = MISSING
     learning_starts: int = MISSING
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    her: HerConfig = field(default_factory=HerConfig)
 
 
 @dataclass

@@ -22,3 +22,9 @@ noise:
   decay_unit: episode
   sigma_min: 0.0
   theta: 0.15                  # OU mean reversion (ou only)
+her:
+  # Hindsight relabelling (Andrychowicz et al. 2017; omniexp/train/hindsight.py): each
+  # transition is stored `goals` more times with a pose reached later in its episode as the
+  # target (future) or the episode's last pose (final). Needs a goal-relative state.
+  goals: 0                     # 0: off
+  strategy: future             # future | final

@@ -31,6 +31,7 @@ from omniexp.train.checkpoint import (
     nonfinite_tensors,
     save_checkpoint,
 )
+from omniexp.train.hindsight import Hindsight
 from omniexp.train.protocol import SUMMARY_KEYS, Tolerance, run_set, validation_score
 from omniexp.train.selection import selection_score
 from omniexp.train.tblog import RunLogger
@@ -107,6 +108,7 @@ class Trainer:
         run_dir: str | Path,
         seed: int,
         protocol_env: OmniPoseEnv | None = None,
+        hindsight: Hindsight | None = None,
     ) -> None:
         if settings.batch_size > buffer.capacity:
             raise ValueError(
@@ -133,6 +135,7 @@ class Trainer:
         self.best: dict[str, Any] | None = None  # {step, score, actor}: final_policy=best
         self.test_rows: list[dict[str, Any]] = []  # the test episodes of the shipped policy
         self.protocol_env = protocol_env
+        self.hindsight = hindsight or Hindsight(env, 0)
         self.validation, self.test = [], []
         if protocol_env is not None:
             dist, fixed = protocol_env.task_distribution, protocol_env.configured_task
@@ -169,6 +172,7 @@ class Trainer:
             "finished": self.finished,
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
+            "hindsight": self.hindsight.state_dict(),
             "noise": self.noise.state_dict(),
             "env": self.env.get_state(),
             "rng": {
@@ -195,6 +199,8 @@ class Trainer:
         self.finished = bool(state["finished"])
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
+        if "hindsight" in state:
+            self.hindsight.load_state_dict(state["hindsight"])
         self.noise.load_state_dict(state["noise"])
         self.env.set_state(state["env"])
         self.rng.bit_generator.state = state["rng"]["numpy"]
@@ -282,6 +288,7 @@ class Trainer:
         next_obs, reward, terminated, truncated, info = step
         # Only a real termination masks the bootstrap; truncation is stored as non-terminal.
         self.buffer.add(self.obs, action, reward, next_obs, terminated)
+        self.hindsight.record(action, info)
         self.obs = next_obs
         self.step += 1
         self.noise.schedule.on_step()
@@ -398,7 +405,9 @@ class Trainer:
         return post
 
     def end_episode(self, logger: RunLogger, info: dict[str, Any]) -> None:
-        """Log the finished episode, advance the noise schedule, reset the env."""
+        """Store the episode's relabelled transitions (``agent.her``), log the finished
+        episode, advance the noise schedule, reset the env."""
+        self.hindsight.relabel(self.buffer, self.rng)
         self.episode += 1
         self.last_episode = {
             "return": self.episode_return,

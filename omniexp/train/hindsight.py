@@ -1,0 +1,134 @@
+"""Hindsight goal relabelling (HER, Andrychowicz et al. 2017), episode-level.
+
+At the end of each training episode every transition is stored ``goals`` more times, each
+time with a pose the robot reached later in the same episode as the target (``future``) or
+the episode's last pose (``final``). The observation, reward terms and termination rules are
+recomputed for that target with the env's own state definition, reward terms and rules, on
+the episode's layout, so a relabelled transition is one the env would have produced: reaching
+the relabelled pose pays the bonus and terminates. Every episode — also one that ends in a
+collision — thus teaches the final approach somewhere.
+
+Only states that observe the target (:class:`~omniexp.env.states.GoalRelativeState` and its
+subclasses) can be relabelled: the paper's states (Eq. 3, 5) do not see the target.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from omniexp.agents.replay import ReplayBuffer
+from omniexp.env.omni_pose_env import OmniPoseEnv
+from omniexp.env.states import GoalRelativeState
+from omniexp.env.transition import Transition
+from omniexp.sim.angles import wrap
+
+STRATEGIES = ("future", "final")
+
+
+class Hindsight:
+    """Collects one training episode's steps and stores their relabelled copies.
+
+    Args:
+        env: the training env (its state definition, reward terms, rules and current layout
+            are read at :meth:`relabel` time, before the env is reset).
+        goals: relabelled copies per transition (0: off).
+        strategy: ``future`` (a pose reached at this step or later, uniformly) or ``final``.
+    """
+
+    def __init__(self, env: OmniPoseEnv, goals: int, strategy: str = "future") -> None:
+        if goals < 0:
+            raise ValueError(f"agent.her.goals: must be >= 0 (0 = off), got {goals}")
+        if strategy not in STRATEGIES:
+            raise ValueError(
+                f"agent.her.strategy: must be one of {', '.join(STRATEGIES)}, got {strategy!r}"
+            )
+        if goals > 0 and not isinstance(env.state_def, GoalRelativeState):
+            raise ValueError(
+                "agent.her.goals: relabelling needs a state that observes the target "
+                f"(state=goal_relative or goal_obstacles), got {type(env.state_def).__name__}"
+            )
+        self.env, self.goals, self.strategy = env, int(goals), strategy
+        self.actions: list[np.ndarray] = []
+        self.flags: list[tuple[bool, bool]] = []  # (collided, out_of_map) per step
+        self.wheels: list[np.ndarray] = []
+
+    @property
+    def enabled(self) -> bool:
+        return self.goals > 0
+
+    def record(self, action: np.ndarray, info: dict[str, Any]) -> None:
+        """Remember one step of the current episode (its action and what it hit)."""
+        if self.enabled:
+            self.actions.append(np.array(action, dtype=np.float32))
+            self.flags.append((bool(info["collision"]), bool(info["out_of_map"])))
+            self.wheels.append(np.array(info["wheel_speeds"], dtype=float))
+
+    def relabel(self, buffer: ReplayBuffer, rng: np.random.Generator) -> int:
+        """Store the finished episode's relabelled transitions in ``buffer`` (call before the
+        env is reset); returns how many were stored."""
+        if not self.enabled or not self.actions:
+            self.clear()
+            return 0
+        env = self.env
+        path = env.path  # (T + 1, 3): path[t] before step t + 1, path[t + 1] after
+        steps = len(self.actions)
+        if path.shape[0] != steps + 1:
+            raise RuntimeError(f"hindsight: {steps} recorded steps, env path has {path.shape[0]}")
+        if self.strategy == "future":
+            later = rng.integers(np.arange(steps)[:, None], steps, size=(steps, self.goals))
+        else:
+            later = np.full((steps, self.goals), steps - 1)
+        observe = env.state_def.observe
+        for t in range(steps):
+            prev, pose = path[t], path[t + 1]
+            for j in later[t].tolist():
+                goal = path[j + 1]
+                trans = self._transition(path, t, goal)
+                reward = env.reward_scale * sum(term(trans) for term in env.rewards.values())
+                terminated = any(rule(trans) for rule in env.terminations.values())
+                buffer.add(
+                    observe(prev, goal), self.actions[t], reward, observe(pose, goal), terminated
+                )
+        self.clear()
+        return steps * self.goals
+
+    def _transition(self, path: np.ndarray, t: int, goal: np.ndarray) -> Transition:
+        """Step ``t + 1`` of the episode as the env would have seen it with target ``goal``."""
+        prev, pose = path[t], path[t + 1]
+        d0 = self.env.d0
+        before = np.hypot(path[: t + 1, 0] - goal[0], path[: t + 1, 1] - goal[1])
+        distance = math.hypot(pose[0] - goal[0], pose[1] - goal[1])
+        collided, out_of_map = self.flags[t]
+        return Transition(
+            prev_pose=prev,
+            pose=pose,
+            target=goal,
+            prev_distance=math.hypot(prev[0] - goal[0], prev[1] - goal[1]),
+            distance=distance,
+            orientation_error=wrap(float(goal[2] - pose[2])),
+            orientation_change=wrap(float(pose[2] - prev[2])),
+            collided=collided,
+            out_of_map=out_of_map,
+            in_region=distance <= d0,
+            region_entered_before=bool((before <= d0).any()),
+            wheel_speeds=self.wheels[t],
+            step=t + 1,
+        )
+
+    def clear(self) -> None:
+        self.actions, self.flags, self.wheels = [], [], []
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "actions": [a.copy() for a in self.actions],
+            "flags": np.array(self.flags, dtype=bool).reshape(-1, 2),
+            "wheels": [w.copy() for w in self.wheels],
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actions = [np.asarray(a, dtype=np.float32) for a in state["actions"]]
+        self.flags = [(bool(c), bool(o)) for c, o in np.asarray(state["flags"]).tolist()]
+        self.wheels = [np.asarray(w, dtype=float) for w in state["wheels"]]

@@ -1,0 +1,143 @@
+"""Hindsight relabelling (omniexp/train/hindsight.py): relabelled transitions are the ones
+the env would have produced for the relabelled target, and runs with it resume exactly."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_trainer import compose_tiny, run_tiny
+
+from omniexp.agents.replay import ReplayBuffer
+from omniexp.build import ConfigError, make_env, make_trainer
+from omniexp.train.hindsight import Hindsight
+
+ANY_POSE = [
+    "state=goal_obstacles",
+    "reward=shaped",
+    "termination=pose_reached",
+    "reward.k_logd=2.0",
+    "reward.k_logtheta=1.0",
+    "state.fine_position_scale=0.2",
+    "state.fine_orientation_scale_deg=10",
+    "env.task.start=random",
+    "env.task.target=random",
+    "env.task.layout=random",
+]
+
+
+def _episode(env: Any, seed: int, steps: int) -> tuple[list, Hindsight]:
+    """A random-action episode; returns its real transitions and the recorder."""
+    rng = np.random.default_rng(seed)
+    her = Hindsight(env, 2)
+    obs, _ = env.reset(seed=seed)
+    real = []
+    for _ in range(steps):
+        action = rng.uniform(-1, 1, 3).astype(np.float32)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        her.record(action, info)
+        real.append((obs, action, reward, next_obs, terminated))
+        obs = next_obs
+        if terminated or truncated:
+            break
+    return real, her
+
+
+def test_relabelling_with_the_episode_target_reproduces_the_env_transitions() -> None:
+    env = make_env(compose_tiny(*ANY_POSE))
+    real, her = _episode(env, 3, 60)
+    path, target = env.path, env.target
+    for t, (obs, _action, reward, next_obs, terminated) in enumerate(real):
+        trans = her._transition(path, t, target)
+        got = env.reward_scale * sum(term(trans) for term in env.rewards.values())
+        assert got == reward
+        assert any(rule(trans) for rule in env.terminations.values()) == terminated
+        np.testing.assert_array_equal(env.state_def.observe(path[t], target), obs)
+        np.testing.assert_array_equal(env.state_def.observe(path[t + 1], target), next_obs)
+
+
+def test_future_goals_come_from_later_in_the_episode_and_reaching_one_ends_it() -> None:
+    env = make_env(compose_tiny(*ANY_POSE))
+    real, her = _episode(env, 4, 40)
+    buffer = ReplayBuffer(1000, env.observation_space.shape[0], 3)
+    stored = her.relabel(buffer, np.random.default_rng(0))
+    steps = len(real)
+    assert stored == len(buffer) == 2 * steps
+    assert her.actions == []  # cleared for the next episode
+    # each copy's action is its transition's; the goal of a copy whose target is the pose
+    # after its own step is reached: the bonus is paid and the copy terminates
+    np.testing.assert_array_equal(buffer.actions[:stored:2], np.stack([r[1] for r in real]))
+    path = env.path
+    for i in range(stored):
+        t = i // 2
+        # the relabelled goal is one of the later poses: the observation at it is "reached"
+        later = [env.state_def.observe(path[t + 1], path[j + 1]) for j in range(t, steps)]
+        assert any(np.array_equal(buffer.next_obs[i], o) for o in later)
+    reached = buffer.terminated[:stored] == 1.0
+    assert reached.any() and (buffer.rewards[:stored][reached] >= 100.0).all()
+
+
+def test_final_strategy_relabels_with_the_last_pose() -> None:
+    env = make_env(compose_tiny(*ANY_POSE))
+    real, her = _episode(env, 5, 30)
+    her.strategy = "final"
+    buffer = ReplayBuffer(1000, env.observation_space.shape[0], 3)
+    her.relabel(buffer, np.random.default_rng(0))
+    last = env.path[-1]
+    want = [env.state_def.observe(env.path[t + 1], last) for t in range(len(real))]
+    np.testing.assert_array_equal(buffer.next_obs[: 2 * len(real) : 2], np.stack(want))
+    assert buffer.terminated[2 * len(real) - 1] == 1.0  # the last step reaches its own pose
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (["agent.her.goals=4"], "agent.her.goals"),  # the paper's state does not see the target
+        ([*ANY_POSE, "agent.her.goals=-1"], "agent.her.goals"),
+        ([*ANY_POSE, "agent.her.goals=2", "agent.her.strategy=episode"], "agent.her.strategy"),
+    ],
+)
+def test_impossible_relabelling_settings_name_the_key(
+    overrides: list[str], key: str, tmp_path: Path
+) -> None:
+    with pytest.raises(ConfigError, match=key) as err:
+        make_trainer(compose_tiny(*overrides), tmp_path)
+    assert "\n" not in str(err.value)
+
+
+class _Killed(Exception):
+    pass
+
+
+def test_a_run_with_relabelling_resumes_bit_for_bit(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from omniexp.train.trainer import Trainer
+
+    overrides = [*ANY_POSE, "agent.her.goals=3", "trainer.checkpoint_interval=50"]
+    want = run_tiny(tmp_path / "whole", *overrides)
+    save = Trainer.save
+
+    def save_then_die(self: Trainer, logger: Any = None) -> None:
+        save(self, logger)
+        if self.step == 250:  # mid-episode: the episode's steps are in the checkpoint
+            assert self.hindsight.actions
+            raise _Killed
+
+    monkeypatch.setattr(Trainer, "save", save_then_die)
+    with pytest.raises(_Killed):
+        run_tiny(tmp_path / "cut", *overrides)
+    monkeypatch.setattr(Trainer, "save", save)
+    got = run_tiny(tmp_path / "cut", *overrides, "trainer.resume=true")
+    unstable = {"wall_time_s", "steps_per_second", "resumed", "code_version"}
+    assert {k: v for k, v in got.items() if k not in unstable} == {
+        k: v for k, v in want.items() if k not in unstable
+    }
+    for name in ("evaluations.jsonl", "test_episodes.jsonl"):
+        assert (tmp_path / "cut" / name).read_text() == (tmp_path / "whole" / name).read_text()
+    # relabelling changed the run: the same run without it learns from other data
+    plain = run_tiny(tmp_path / "plain", *ANY_POSE, "trainer.checkpoint_interval=50")
+    assert json.dumps(plain, sort_keys=True) != json.dumps(want, sort_keys=True)

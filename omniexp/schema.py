@@ -197,6 +197,9 @@ class AgentConfig:
     target_update_interval: int = MISSING
     grad_clip: float | None = None
     backend: str = "manual"  # manual (hand-written backward, fast) | autograd; same numbers
+    caps_temporal: float = 0.0  # CAPS smoothness weights in the actor loss (0 = off)
+    caps_spatial: float = 0.0
+    caps_sigma: float = 0.05  # spatial term's observation noise (normalised units)
     batch_size: int = MISSING
     buffer_size: int = MISSING
     learning_starts: int = MISSING

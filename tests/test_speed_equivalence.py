@@ -106,6 +106,43 @@ def test_td3_manual_matches_autograd() -> None:
     assert_same(ref, fast)
 
 
+@pytest.mark.parametrize(
+    "caps",
+    [
+        {"caps_temporal": 0.5},
+        {"caps_spatial": 2.0, "caps_sigma": 0.3},
+        {"caps_temporal": 0.5, "caps_spatial": 2.0},
+    ],
+)
+def test_caps_smoothness_manual_matches_autograd(caps: dict[str, float]) -> None:
+    ref, fast = pair(TD3, policy_delay=2, **caps)
+    run_both(ref, fast, steps=7)
+    assert_same(ref, fast)
+    plain, _ = pair(TD3, policy_delay=2)
+    run_both(plain, copy.deepcopy(plain), steps=7)
+    assert not torch.equal(plain.actor.net[0].weight, ref.actor.net[0].weight)
+
+
+def test_caps_temporal_term_makes_consecutive_actions_closer() -> None:
+    """Observations of order 1 and next observations near them: the smoothness term pulls
+    mu(s) and mu(s') together against the critic's pull."""
+    rng = np.random.default_rng(0)
+    batch = make_batch(rng, 256)
+    batch.obs = rng.normal(0, 1, batch.obs.shape).astype(np.float32)
+    batch.next_obs = (batch.obs + rng.normal(0, 0.3, batch.obs.shape)).astype(np.float32)
+    gaps = {}
+    for weight in (0.0, 5.0):
+        torch.manual_seed(0)
+        agent = TD3(OBS, ACT, policy_delay=1, caps_temporal=weight, actor_lr=1e-2)
+        for _ in range(30):
+            agent.update(batch)
+        with torch.no_grad():
+            mu = agent.actor(torch.from_numpy(batch.obs))
+            mu_next = agent.actor(torch.from_numpy(batch.next_obs))
+        gaps[weight] = float(((mu - mu_next) ** 2).sum(1).mean())
+    assert gaps[5.0] < 0.5 * gaps[0.0]
+
+
 def test_grad_clip_and_target_interval_match() -> None:
     ref, fast = pair(grad_clip=0.5, target_update_interval=3)
     run_both(ref, fast, steps=7)

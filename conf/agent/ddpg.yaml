@@ -10,6 +10,12 @@ tau: 0.001
 target_update_interval: 1      # C
 grad_clip: null
 backend: manual                # manual: hand-written backward (fast) | autograd: plain torch; same numbers
+# CAPS (Mysore et al. 2021) smoothness in the actor loss, squared distances: caps_temporal *
+# |mu(s) - mu(s')|^2 over replayed steps, caps_spatial * |mu(s) - mu(s + n)|^2 with
+# n ~ N(0, caps_sigma^2) per observation entry. 0: off (the paper).
+caps_temporal: 0.0
+caps_spatial: 0.0
+caps_sigma: 0.05
 batch_size: 64                 # M
 buffer_size: 10000             # |D|
 learning_starts: 500           # P, random-action steps before learning

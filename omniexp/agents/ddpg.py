@@ -118,6 +118,11 @@ class TD3:
             units; ``policy_noise`` 0 turns smoothing off (no random draw).
         policy_delay: critic updates per actor update (2 in the TD3 paper).
         n_critics: 1 or 2.
+        caps_temporal, caps_spatial: weights of CAPS's smoothness terms in the actor loss
+            (Mysore et al. 2021, here with squared distances): ``caps_temporal`` *
+            mean_B |mu(s) - mu(s')|^2 over replayed (s, s') and ``caps_spatial`` *
+            mean_B |mu(s) - mu(s + n)|^2, n ~ N(0, ``caps_sigma``^2) per observation entry
+            (torch's RNG). 0 (default): off, nothing computed or drawn.
     """
 
     def __init__(
@@ -139,7 +144,19 @@ class TD3:
         noise_clip: float = 0.5,
         policy_delay: int = 2,
         n_critics: int = 2,
+        caps_temporal: float = 0.0,
+        caps_spatial: float = 0.0,
+        caps_sigma: float = 0.05,
     ) -> None:
+        for key, value in (
+            ("caps_temporal", caps_temporal),
+            ("caps_spatial", caps_spatial),
+            ("caps_sigma", caps_sigma),
+        ):
+            if not value >= 0:
+                raise ValueError(f"agent.{key}: must be >= 0 (0 = off), got {value}")
+        self.caps_temporal, self.caps_spatial = float(caps_temporal), float(caps_spatial)
+        self.caps_sigma = float(caps_sigma)
         if policy_delay < 1:
             raise ValueError(f"agent.policy_delay: must be >= 1, got {policy_delay}")
         if not policy_noise >= 0 or not noise_clip >= 0:
@@ -371,11 +388,20 @@ class TD3:
         self.updates += 1
         if self._actor_due():
             critic = self._k_critics[0]
-            action = self._k_actor.forward(obs)
+            if self.smoothing:
+                inputs = self._caps_inputs(t)
+                out = self._k_actor.forward(inputs)
+                action = out[:b]
+            else:
+                action = self._k_actor.forward(obs)
             q = critic.forward(torch.cat((obs, action), 1, out=buf.xa))
             actor_loss = -_mean(q)  # = (-q.mean()).item(): negation is exact
             critic.backward(buf.neg_inv_b, params=False, inputs=True)
-            self._k_actor.backward(buf.grad_action)
+            if self.smoothing:
+                grad, stats["caps_loss"] = self._caps_grad(out, buf.grad_action)
+                self._k_actor.backward(grad)
+            else:
+                self._k_actor.backward(buf.grad_action)
             self.clip_gradients("actor")
             self._adam["actor"].step()
             stats["actor_loss"] = actor_loss
@@ -397,14 +423,71 @@ class TD3:
         if self._actor_due():
             # Gradients flow into the actor only: the critic's parameters are not updated here.
             self.critic.requires_grad_(False)
-            actor_loss = -self._critics[0](t["obs"], self.actor(t["obs"])).mean()
+            if self.smoothing:
+                b = t["obs"].shape[0]
+                out = self.actor(self._caps_inputs(t))
+                actor_loss = -self._critics[0](t["obs"], out[:b]).mean()
+                caps = self._caps_terms(out, b)
+                loss = actor_loss + caps
+                stats["caps_loss"] = caps.item()
+            else:
+                actor_loss = loss = -self._critics[0](t["obs"], self.actor(t["obs"])).mean()
             self.critic.requires_grad_(True)
-            self._step(self.actor_opt, actor_loss, "actor")
+            self._step(self.actor_opt, loss, "actor")
             stats["actor_loss"] = actor_loss.item()
         if self.updates % self.target_update_interval == 0:
             soft_update(self.critic_target, self.critic, self.tau)
             soft_update(self.actor_target, self.actor, self.tau)
         return stats
+
+    # -- CAPS smoothness (off unless caps_temporal or caps_spatial > 0) --------------------------
+
+    @property
+    def smoothing(self) -> bool:
+        return self.caps_temporal > 0 or self.caps_spatial > 0
+
+    def _caps_inputs(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The actor's inputs (k B, obs_dim): obs, then next_obs (temporal term), then obs
+        plus Gaussian noise (spatial term), each block only if its weight is > 0."""
+        obs = t["obs"]
+        blocks = [obs]
+        if self.caps_temporal > 0:
+            blocks.append(t["next_obs"])
+        if self.caps_spatial > 0:
+            blocks.append(obs + torch.randn_like(obs) * self.caps_sigma)
+        return torch.cat(blocks, 0)
+
+    def _caps_blocks(self, out: torch.Tensor, b: int) -> list[tuple[float, torch.Tensor]]:
+        """(weight, mu(s) - mu(other)) per smoothness term, the others in input order."""
+        terms, k = [], 1
+        for weight in (self.caps_temporal, self.caps_spatial):
+            if weight > 0:
+                terms.append((weight, out[:b] - out[k * b : (k + 1) * b]))
+                k += 1
+        return terms
+
+    def _caps_terms(self, out: torch.Tensor, b: int) -> torch.Tensor:
+        """sum_w w * mean_B |mu(s) - mu(other)|^2 (autograd)."""
+        return sum(
+            (w * (d**2).sum(1).mean() for w, d in self._caps_blocks(out, b)),
+            torch.zeros(()),
+        )
+
+    def _caps_grad(self, out: torch.Tensor, grad_action: torch.Tensor) -> tuple[Any, float]:
+        """dL/d(actor output) (k B, act_dim) of -Q + the smoothness terms, and their value:
+        +2 w d / B on the obs rows, -2 w d / B on the other block's rows."""
+        b = grad_action.shape[0]
+        grad = torch.zeros_like(out)
+        grad[:b] = grad_action
+        loss = 0.0
+        k = 1
+        for w, d in self._caps_blocks(out, b):
+            loss += w * float((d**2).sum(1).mean())
+            g = d * (2.0 * w / b)
+            grad[:b] += g
+            grad[k * b : (k + 1) * b] -= g
+            k += 1
+        return grad, loss
 
     def _actor_due(self) -> bool:
         return self.updates % self.policy_delay == 0

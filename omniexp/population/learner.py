@@ -51,6 +51,8 @@ def check_compatible(agents: Sequence[TD3]) -> None:
             raise ValueError(f"population: only DDPG agents, got {type(a).__name__}")
         if a.backend != "manual":
             raise ValueError("population: agent.backend must be manual")
+        if a.smoothing:
+            raise ValueError("population: agent.caps_temporal / caps_spatial must be 0")
         for key in ("gamma", "tau", "target_update_interval", "grad_clip", "updates"):
             if getattr(a, key) != getattr(first, key):
                 raise ValueError(f"population: members differ in agent.{key}")

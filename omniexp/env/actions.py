@@ -30,6 +30,19 @@ def action_values(action: np.ndarray, dim: int) -> list[float]:
     return values
 
 
+def action_array(actions: np.ndarray, num: int, dim: int) -> np.ndarray:
+    """N robots' actions as float64 (num, dim); raises ValueError on a wrong shape or NaN."""
+    values = np.asarray(actions, dtype=float)
+    if values.shape != (num, dim):
+        if values.size != num * dim:
+            raise ValueError(f"actions: must have shape ({num}, {dim}), got {values.shape}")
+        values = values.reshape(num, dim)
+    if np.isnan(values).any():
+        rows = np.flatnonzero(np.isnan(values).any(axis=1)).tolist()
+        raise ValueError(f"actions: must not be NaN, got NaN for robots {rows}")
+    return values
+
+
 def _unit(v: float) -> float:
     """Clip to [-1, 1] (the normalised action box); infinities saturate."""
     return 1.0 if v > 1.0 else -1.0 if v < -1.0 else float(v)
@@ -55,6 +68,18 @@ class ActionDefinition:
         """Next pose and the equivalent wheel speeds [rad/s] for ``action`` over ``dt`` s."""
         raise NotImplementedError
 
+    def apply_batch(
+        self, pose: np.ndarray, actions: np.ndarray, kinematics: Kinematics, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`apply` for N robots: poses (N, 3) and checked float64 actions (N, dim)
+        (:func:`action_array`) -> next poses (N, 3), wheel speeds (N, 3) [rad/s]. This
+        default calls :meth:`apply` per robot."""
+        out = np.empty((len(pose), 3))
+        wheels = np.empty((len(pose), 3))
+        for i, (x, y, theta) in enumerate(pose.tolist()):
+            out[i], wheels[i] = self.apply((x, y, theta), actions[i], kinematics, dt)
+        return out, wheels
+
     def max_step_length(self, kinematics: Kinematics, dt: float) -> float:
         """Upper bound [m] on the translation of one step."""
         raise NotImplementedError
@@ -76,6 +101,12 @@ class WheelSpeeds(ActionDefinition):
         lim = kinematics.wheel_limit
         wheels = (lim * _unit(a1), lim * _unit(a2), lim * _unit(a3))
         return kinematics.step_one(pose, wheels, dt), wheels
+
+    def apply_batch(
+        self, pose: np.ndarray, actions: np.ndarray, kinematics: Kinematics, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        wheels = kinematics.wheel_limit * np.clip(actions, -1.0, 1.0)
+        return kinematics.step_batch(pose, wheels, dt), wheels
 
     def max_step_length(self, kinematics: Kinematics, dt: float) -> float:
         return kinematics.max_step_length(dt)
@@ -107,6 +138,21 @@ class Heading(ActionDefinition):
             c * vx_world + s * vy_world, -s * vx_world + c * vy_world, 0.0
         )
         return (x + dx, y + dy, theta), wheels
+
+    def apply_batch(
+        self, pose: np.ndarray, actions: np.ndarray, kinematics: Kinematics, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        phi = math.pi * np.clip(actions[:, 0], -1.0, 1.0)
+        d = self.step_length
+        dx, dy = d * np.cos(phi), d * np.sin(phi)
+        theta = pose[:, 2]
+        c, s = np.cos(theta), np.sin(theta)
+        vx_world, vy_world = dx / dt, dy / dt
+        body = np.stack(
+            [c * vx_world + s * vy_world, -s * vx_world + c * vy_world, np.zeros(len(pose))], axis=1
+        )
+        out = np.stack([pose[:, 0] + dx, pose[:, 1] + dy, theta], axis=1)
+        return out, kinematics.inverse_batch(body)
 
     def max_step_length(self, kinematics: Kinematics, dt: float) -> float:
         return self.step_length

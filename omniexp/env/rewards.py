@@ -1,21 +1,34 @@
 """Reward terms of the paper's Eq. 8-9 with Table 4's values; the env sums them.
 
-Each term is a small callable ``term(transition) -> float``. Which terms a run uses, and
-their coefficients, come from the ``reward`` config group; a term not listed is not paid.
+Each term is a small callable ``term(transition) -> float``; :meth:`RewardTerm.batch` is the
+same for N robots at once (:class:`~omniexp.env.transition.TransitionBatch` -> (N,) array),
+the same arithmetic on arrays; a term without one falls back to calling itself per robot.
+Which terms a run uses, and their coefficients, come from the ``reward`` config group; a
+term not listed is not paid.
 Signs: Table 4 lists positive coefficients k4..k6, and the text calls R4-R6 penalties, so
 the terms pay ``-k * quantity``. Angles are wrapped before they are penalised.
 """
 
 from __future__ import annotations
 
-from omniexp.env.transition import Transition
+import numpy as np
+
+from omniexp.env.transition import Transition, TransitionBatch
 
 
 class RewardTerm:
-    """Base class: one additive reward term."""
+    """Base class: one additive reward term.
+
+    Subclasses implement ``__call__`` (one robot) and may override :meth:`batch` (N robots);
+    the default :meth:`batch` calls ``__call__`` per robot.
+    """
 
     def __call__(self, t: Transition) -> float:
         raise NotImplementedError
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        """The term for N robots, float64 (N,): ``__call__`` per robot unless overridden."""
+        return np.array([self(t.transition(i)) for i in range(len(t))], dtype=float)
 
 
 def _non_negative(key: str, value: float) -> float:
@@ -33,6 +46,9 @@ class CollisionPenalty(RewardTerm):
     def __call__(self, t: Transition) -> float:
         return self.value if t.collided else 0.0
 
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return np.where(t.collided, self.value, 0.0)
+
 
 class OutOfMapPenalty(RewardTerm):
     """R2: ``value`` (Table 4: -1000) on the step the robot leaves the map."""
@@ -42,6 +58,9 @@ class OutOfMapPenalty(RewardTerm):
 
     def __call__(self, t: Transition) -> float:
         return self.value if t.out_of_map else 0.0
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return np.where(t.out_of_map, self.value, 0.0)
 
 
 class TargetRegionBonus(RewardTerm):
@@ -59,6 +78,10 @@ class TargetRegionBonus(RewardTerm):
             return 0.0
         return min(self.k3 / max(t.distance, 1e-12), self.cap)
 
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        bonus = np.minimum(self.k3 / np.maximum(t.distance, 1e-12), self.cap)
+        return np.where(t.distance > self.d0, 0.0, bonus)
+
 
 class OrientationPenalty(RewardTerm):
     """R4: ``-k4 * |wrap(theta_t - theta)|`` [rad]."""
@@ -68,6 +91,9 @@ class OrientationPenalty(RewardTerm):
 
     def __call__(self, t: Transition) -> float:
         return -self.k4 * abs(t.orientation_error)
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return -self.k4 * np.abs(t.orientation_error)
 
 
 class OrientationChangePenalty(RewardTerm):
@@ -79,6 +105,9 @@ class OrientationChangePenalty(RewardTerm):
     def __call__(self, t: Transition) -> float:
         return -self.k5 * abs(t.orientation_change)
 
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return -self.k5 * np.abs(t.orientation_change)
+
 
 class DistancePenalty(RewardTerm):
     """R6: ``-k6 * d`` [m]."""
@@ -87,6 +116,9 @@ class DistancePenalty(RewardTerm):
         self.k6 = _non_negative("k6", k6)
 
     def __call__(self, t: Transition) -> float:
+        return -self.k6 * t.distance
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
         return -self.k6 * t.distance
 
 
@@ -104,6 +136,9 @@ class ProgressReward(RewardTerm):
     def __call__(self, t: Transition) -> float:
         return self.k * (t.prev_distance - self.gamma * t.distance)
 
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return self.k * (t.prev_distance - self.gamma * t.distance)
+
 
 class TimePenalty(RewardTerm):
     """``-c`` per step: pays for reaching the target sooner (not in the paper)."""
@@ -113,3 +148,6 @@ class TimePenalty(RewardTerm):
 
     def __call__(self, t: Transition) -> float:
         return -self.c
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return np.full(len(t), -self.c)

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from omniexp.env.rewards import RewardTerm
-from omniexp.env.transition import Transition
+from omniexp.env.transition import Transition, TransitionBatch
 
 
 class PoseProgress(RewardTerm):
@@ -27,6 +29,12 @@ class PoseProgress(RewardTerm):
         prev_error = abs(t.prev_orientation_error)
         return self.k_d * (t.prev_distance - t.distance) + self.k_theta * (
             prev_error - abs(t.orientation_error)
+        )
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        prev_error = np.abs(t.prev_orientation_error)
+        return self.k_d * (t.prev_distance - t.distance) + self.k_theta * (
+            prev_error - np.abs(t.orientation_error)
         )
 
 
@@ -49,6 +57,12 @@ class PoseReachedBonus(RewardTerm):
             t.distance <= self.position_tol and abs(t.orientation_error) <= self.orientation_tol
         )
         return self.value if reached else 0.0
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        reached = (t.distance <= self.position_tol) & (
+            np.abs(t.orientation_error) <= self.orientation_tol
+        )
+        return np.where(reached, self.value, 0.0)
 
 
 class LogPoseProgress(RewardTerm):
@@ -81,5 +95,13 @@ class LogPoseProgress(RewardTerm):
         position = math.log((t.prev_distance + self.eps_d) / (t.distance + self.eps_d))
         orientation = math.log(
             (prev_error + self.eps_theta) / (abs(t.orientation_error) + self.eps_theta)
+        )
+        return self.k_logd * position + self.k_logtheta * orientation
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        prev_error = np.abs(t.prev_orientation_error)
+        position = np.log((t.prev_distance + self.eps_d) / (t.distance + self.eps_d))
+        orientation = np.log(
+            (prev_error + self.eps_theta) / (np.abs(t.orientation_error) + self.eps_theta)
         )
         return self.k_logd * position + self.k_logtheta * orientation

@@ -7,6 +7,10 @@ fixed layout; :class:`GoalObstaclesState` senses the nearest obstacles, for any 
 
 ``normalize=True`` (off in the paper presets) rescales positions to [-1, 1] by the map size
 and angles by pi, so the networks see inputs of order 1.
+
+:meth:`StateDefinition.observe_batch` observes N robots at once (the vector env), each on its
+own world; a state without a batched ``_raw_batch`` falls back to :meth:`observe_floats` per
+robot.
 """
 
 from __future__ import annotations
@@ -17,8 +21,8 @@ from collections.abc import Sequence
 import numpy as np
 from gymnasium import spaces
 
-from omniexp.sim.angles import wrap
-from omniexp.sim.world import World
+from omniexp.sim.angles import wrap, wrap_angle
+from omniexp.sim.world import World, WorldBatch
 
 #: Positions are observed clipped to the map grown by this margin [m].
 POSITION_MARGIN = 1.0
@@ -29,6 +33,7 @@ class StateDefinition:
 
     :meth:`_raw` works on floats (the env's single-robot step is scalar Python); the result
     is shifted and scaled (``normalize``), clipped to the space and cast to float32.
+    :meth:`_raw_batch` (optional) is the same on arrays of N robots.
     """
 
     names: tuple[str, ...] = ()
@@ -58,8 +63,12 @@ class StateDefinition:
         """Length of the observation vector."""
         return len(self.names)
 
+    def sense(self, world: World) -> None:
+        """Observe ``world``'s obstacles from now on (states that sense them); the bounds stay."""
+
     def bind(self, world: World) -> spaces.Box:
         """Fix the bounds for a world; returns the observation space."""
+        self.sense(world)
         low, high = self._bounds(world)
         if self.normalize:
             self._offset = (high + low) / 2.0
@@ -87,10 +96,42 @@ class StateDefinition:
             out.append(low if v < low else high if v > high else v)
         return np.array(out, dtype=np.float32)
 
+    def observe_batch(self, pose: np.ndarray, target: np.ndarray, worlds: WorldBatch) -> np.ndarray:
+        """Observations of N robots, float32 (N, dim): pose and target (N, 3) each (x [m],
+        y [m], theta [rad]), robot i on ``worlds.worlds[i]``. Equal to :meth:`observe` per
+        robot up to the rounding of numpy's ufuncs (last bits of atan2, hypot, tanh).
+
+        Without a batched :meth:`_raw_batch`: :meth:`observe_floats` per robot, each after
+        :meth:`sense` of its world (so this definition is left sensing the last robot's).
+        """
+        x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
+        raw = self._raw_batch(x, y, theta, target, worlds)
+        if raw is None:
+            out = np.empty((len(pose), self.dim), dtype=np.float32)
+            targets = target.tolist()
+            for i, (xi, yi, ti) in enumerate(pose.tolist()):
+                self.sense(worlds.worlds[i])
+                tx, ty, tt = targets[i]
+                out[i] = self.observe_floats(xi, yi, ti, (tx, ty, tt))
+            return out
+        v = (raw - self._offset) / self._scale
+        return np.clip(v, self._low.astype(float), self._high.astype(float)).astype(np.float32)
+
     def _raw(
         self, x: float, y: float, theta: float, target: tuple[float, float, float]
     ) -> list[float]:
         raise NotImplementedError
+
+    def _raw_batch(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        theta: np.ndarray,
+        target: np.ndarray,
+        worlds: WorldBatch,
+    ) -> np.ndarray | None:
+        """:meth:`_raw` for N robots, float64 (N, dim); ``None``: no batched form."""
+        return None
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
@@ -111,6 +152,16 @@ class XYState(StateDefinition):
     ) -> list[float]:
         return [x, y]
 
+    def _raw_batch(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        theta: np.ndarray,
+        target: np.ndarray,
+        worlds: WorldBatch,
+    ) -> np.ndarray | None:
+        return np.stack([x, y], axis=1)
+
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = _xy_bounds(world)
         return np.array(low), np.array(high)
@@ -126,6 +177,16 @@ class PoseState(StateDefinition):
     ) -> list[float]:
         return [x, y, wrap(theta)]
 
+    def _raw_batch(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        theta: np.ndarray,
+        target: np.ndarray,
+        worlds: WorldBatch,
+    ) -> np.ndarray | None:
+        return np.stack([x, y, wrap_angle(theta)], axis=1)
+
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = _xy_bounds(world)
         return np.array([*low, -math.pi]), np.array([*high, math.pi])
@@ -140,6 +201,16 @@ class PoseSinCosState(StateDefinition):
         self, x: float, y: float, theta: float, target: tuple[float, float, float]
     ) -> list[float]:
         return [x, y, math.sin(theta), math.cos(theta)]
+
+    def _raw_batch(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        theta: np.ndarray,
+        target: np.ndarray,
+        worlds: WorldBatch,
+    ) -> np.ndarray | None:
+        return np.stack([x, y, np.sin(theta), np.cos(theta)], axis=1)
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = _xy_bounds(world)
@@ -201,6 +272,34 @@ class GoalRelativeState(StateDefinition):
             out.append(math.tanh(dtheta / self.fine_orientation_scale))
         return out
 
+    def _raw_batch(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        theta: np.ndarray,
+        target: np.ndarray,
+        worlds: WorldBatch,
+    ) -> np.ndarray | None:
+        return np.stack(self._goal_columns(x, y, theta, target), axis=1)
+
+    def _goal_columns(
+        self, x: np.ndarray, y: np.ndarray, theta: np.ndarray, target: np.ndarray
+    ) -> list[np.ndarray]:
+        """The goal entries of :meth:`_raw` as N-robot columns (N,) each."""
+        dx, dy = target[:, 0] - x, target[:, 1] - y
+        c, s = np.cos(theta), np.sin(theta)
+        dx_body, dy_body = c * dx + s * dy, -s * dx + c * dy
+        dtheta = wrap_angle(target[:, 2] - theta)
+        out = [dx_body, dy_body, dtheta, x, y]
+        if self.fine_position_scale > 0:
+            out += [
+                np.tanh(dx_body / self.fine_position_scale),
+                np.tanh(dy_body / self.fine_position_scale),
+            ]
+        if self.fine_orientation_scale > 0:
+            out.append(np.tanh(dtheta / self.fine_orientation_scale))
+        return out
+
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         reach = math.hypot(world.width, world.height) + POSITION_MARGIN
         low, high = _xy_bounds(world)
@@ -242,10 +341,9 @@ class GoalObstaclesState(GoalRelativeState):
             f"obstacle{i}_{k}" for i in range(self.n_obstacles) for k in ("dx", "dy", "near")
         )
 
-    def bind(self, world: World) -> spaces.Box:
+    def sense(self, world: World) -> None:
         self._obstacles = [(float(x), float(y), float(r)) for x, y, r in world.obstacles.tolist()]
         self._robot_radius = float(world.robot_radius)
-        return super().bind(world)
 
     def _raw(
         self, x: float, y: float, theta: float, target: tuple[float, float, float]
@@ -272,6 +370,38 @@ class GoalObstaclesState(GoalRelativeState):
                 1.0 - max(gap, 0.0) / rng,
             ]
         return out
+
+    def _raw_batch(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        theta: np.ndarray,
+        target: np.ndarray,
+        worlds: WorldBatch,
+    ) -> np.ndarray | None:
+        out = self._goal_columns(x, y, theta, target)
+        c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+        obstacles = worlds.obstacles  # (N, K, 3); padding rows are not sensed
+        dx, dy = obstacles[:, :, 0] - x[:, None], obstacles[:, :, 1] - y[:, None]
+        dist = np.hypot(dx, dy)
+        gap = np.where(worlds.valid, dist - obstacles[:, :, 2] - worlds.robot_radius, np.inf)
+        ux, uy = dx / np.maximum(dist, 1e-9), dy / np.maximum(dist, 1e-9)
+        order = np.argsort(gap, axis=1, kind="stable")[:, : self.n_obstacles]
+        gap, ux, uy = (np.take_along_axis(a, order, axis=1) for a in (gap, ux, uy))
+        seen = gap <= self.sensing_range
+        length = np.where(seen, np.maximum(gap, 0.0), 0.0)
+        sensed = np.stack(
+            [
+                np.where(seen, length * (c * ux + s * uy), 0.0),
+                np.where(seen, length * (-s * ux + c * uy), 0.0),
+                np.where(seen, 1.0 - length / self.sensing_range, 0.0),
+            ],
+            axis=2,
+        )  # (N, <= n_obstacles, 3)
+        missing = self.n_obstacles - sensed.shape[1]  # fewer obstacles than sensed slots
+        columns = np.stack(out, axis=1)
+        flat = sensed.reshape(len(x), -1)
+        return np.concatenate([columns, flat, np.zeros((len(x), 3 * missing))], axis=1)
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = super()._bounds(world)

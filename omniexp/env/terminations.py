@@ -1,19 +1,30 @@
 """Termination rules: each returns True when the episode must end on this step.
 
 An ended episode is ``terminated`` (no bootstrap). The step limit is not a rule here: it
-truncates, and the env reports it as ``truncated``.
+truncates, and the env reports it as ``truncated``. :meth:`TerminationRule.batch` decides
+for N robots at once (bool (N,)); a rule without one falls back to calling itself per robot.
 """
 
 from __future__ import annotations
 
-from omniexp.env.transition import Transition
+import numpy as np
+
+from omniexp.env.transition import Transition, TransitionBatch
 
 
 class TerminationRule:
-    """Base class: one reason to end an episode."""
+    """Base class: one reason to end an episode.
+
+    Subclasses implement ``__call__`` (one robot) and may override :meth:`batch` (N robots);
+    the default :meth:`batch` calls ``__call__`` per robot.
+    """
 
     def __call__(self, t: Transition) -> bool:
         raise NotImplementedError
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        """The rule for N robots, bool (N,): ``__call__`` per robot unless overridden."""
+        return np.array([bool(self(t.transition(i))) for i in range(len(t))], dtype=bool)
 
 
 class OnCollision(TerminationRule):
@@ -22,12 +33,18 @@ class OnCollision(TerminationRule):
     def __call__(self, t: Transition) -> bool:
         return t.collided
 
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return t.collided.copy()
+
 
 class OnOutOfMap(TerminationRule):
     """End when the robot's disc crossed a wall."""
 
     def __call__(self, t: Transition) -> bool:
         return t.out_of_map
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return t.out_of_map.copy()
 
 
 class TargetRegion(TerminationRule):
@@ -41,12 +58,18 @@ class TargetRegion(TerminationRule):
     def __call__(self, t: Transition) -> bool:
         return t.distance <= self.d0
 
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return t.distance <= self.d0
+
 
 class DistanceIncrease(TerminationRule):
     """The paper's rule (section 3.2): once inside d0, end as soon as the distance grows."""
 
     def __call__(self, t: Transition) -> bool:
         return t.region_entered_before and t.distance > t.prev_distance
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return t.region_entered_before & (t.distance > t.prev_distance)
 
 
 class PoseReached(TerminationRule):
@@ -64,3 +87,8 @@ class PoseReached(TerminationRule):
 
     def __call__(self, t: Transition) -> bool:
         return t.distance <= self.position_tol and abs(t.orientation_error) <= self.orientation_tol
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return (t.distance <= self.position_tol) & (
+            np.abs(t.orientation_error) <= self.orientation_tol
+        )

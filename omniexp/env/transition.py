@@ -45,3 +45,55 @@ class Transition:
         """wrap(theta_target - theta_prev) before the step [rad], in [-pi, pi]."""
         delta = float(self.target[2] - self.prev_pose[2])
         return math.atan2(math.sin(delta), math.cos(delta))
+
+
+@dataclass(frozen=True, slots=True)
+class TransitionBatch:
+    """N robots' :class:`Transition` s as a struct of arrays (the vector env's step).
+
+    Attributes are :class:`Transition`'s, each with a leading robot axis: poses and
+    ``target`` / ``wheel_speeds`` shape (N, 3), floats (N,) float64, flags (N,) bool,
+    ``step`` (N,) int64. :meth:`transition` gives robot i's scalar record (the fallback of
+    terms and rules without a batched form).
+    """
+
+    prev_pose: np.ndarray
+    pose: np.ndarray
+    target: np.ndarray
+    prev_distance: np.ndarray
+    distance: np.ndarray
+    orientation_error: np.ndarray
+    orientation_change: np.ndarray
+    collided: np.ndarray
+    out_of_map: np.ndarray
+    in_region: np.ndarray
+    region_entered_before: np.ndarray
+    wheel_speeds: np.ndarray
+    step: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.distance)
+
+    @property
+    def prev_orientation_error(self) -> np.ndarray:
+        """wrap(theta_target - theta_prev) before the step [rad], (N,), in [-pi, pi]."""
+        delta = self.target[:, 2] - self.prev_pose[:, 2]
+        return np.arctan2(np.sin(delta), np.cos(delta))
+
+    def transition(self, i: int) -> Transition:
+        """Robot i's step as the scalar :class:`Transition` (Python floats and bools)."""
+        return Transition(
+            prev_pose=self.prev_pose[i].copy(),
+            pose=self.pose[i].copy(),
+            target=self.target[i].copy(),
+            prev_distance=float(self.prev_distance[i]),
+            distance=float(self.distance[i]),
+            orientation_error=float(self.orientation_error[i]),
+            orientation_change=float(self.orientation_change[i]),
+            collided=bool(self.collided[i]),
+            out_of_map=bool(self.out_of_map[i]),
+            in_region=bool(self.in_region[i]),
+            region_entered_before=bool(self.region_entered_before[i]),
+            wheel_speeds=self.wheel_speeds[i].copy(),
+            step=int(self.step[i]),
+        )

@@ -175,6 +175,35 @@ class Kinematics:
         cos, sin = math.cos(theta), math.sin(theta)
         return (x + (vx * cos - vy * sin) * dt, y + (vx * sin + vy * cos) * dt, theta + omega * dt)
 
+    def inverse_batch(self, velocity: np.ndarray) -> np.ndarray:
+        """:meth:`inverse_one` for N robots: wheel speeds (N, 3) [rad/s] from body velocities
+        (N, 3), the same sums in the same order (``@`` may reorder them)."""
+        (a, b, c), (d, e, f), (g, h, i) = self._m_inv_rows  # type: ignore[attr-defined]
+        vx, vy, omega = velocity[:, 0], velocity[:, 1], velocity[:, 2]
+        return np.stack(
+            [a * vx + b * vy + c * omega, d * vx + e * vy + f * omega, g * vx + h * vy + i * omega],
+            axis=1,
+        )
+
+    def step_batch(self, pose: np.ndarray, wheels: np.ndarray, dt: float) -> np.ndarray:
+        """:meth:`step_one` for N robots: new poses (N, 3) from poses (N, 3) and wheel speeds
+        (N, 3) [rad/s], the float operations of :meth:`step_one` in its order, so each robot's
+        pose equals its scalar step's bit for bit (:meth:`step` uses ``@``, which may not)."""
+        lim = self.wheel_limit
+        w = np.clip(wheels, -lim, lim)
+        w1, w2, w3 = w[:, 0], w[:, 1], w[:, 2]
+        (a, b, c), (d, e, f), (g, h, i) = self._m_rows  # type: ignore[attr-defined]
+        vx = a * w1 + b * w2 + c * w3
+        vy = d * w1 + e * w2 + f * w3
+        omega = g * w1 + h * w2 + i * w3
+        theta = pose[:, 2]
+        cos, sin = np.cos(theta), np.sin(theta)
+        out = np.empty((len(pose), 3))
+        out[:, 0] = pose[:, 0] + (vx * cos - vy * sin) * dt
+        out[:, 1] = pose[:, 1] + (vx * sin + vy * cos) * dt
+        out[:, 2] = theta + omega * dt
+        return out
+
 
 def integrate_body_velocity(pose: np.ndarray, body_velocity: np.ndarray, dt: float) -> np.ndarray:
     """Eq. 7: advance poses (N, 3) by body-frame velocities (N, 3) for ``dt`` seconds."""

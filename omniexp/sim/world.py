@@ -193,3 +193,88 @@ def sample_obstacles(
             continue
         placed.append((x, y, radius))
     return np.array(placed, dtype=float).reshape(-1, 3)
+
+
+class WorldBatch:
+    """The worlds of N robots on one map size, obstacles padded to K per robot.
+
+    Robot i's obstacles fill rows ``obstacles[i, :counts[i]]`` (x, y, radius) [m]; padding
+    rows never collide (reach -inf) and are never sensed. The batched tests below repeat
+    :meth:`World.collides_one` and :meth:`World.out_of_map_one` operation for operation on
+    arrays (N,), so each robot's flags equal its scalar world's.
+
+    Args:
+        worlds: the N robots' worlds; same width, height and robot radius.
+    """
+
+    def __init__(self, worlds: list[World]) -> None:
+        if not worlds:
+            raise ValueError("num_envs: need at least one robot")
+        first = worlds[0]
+        self.width, self.height = float(first.width), float(first.height)
+        self.robot_radius = float(first.robot_radius)
+        self.worlds: list[World] = []
+        k = max(len(w.obstacles) for w in worlds)
+        self._alloc(len(worlds), k)
+        for i, world in enumerate(worlds):
+            self.worlds.append(world)
+            self.set(i, world)
+
+    def _alloc(self, n: int, k: int) -> None:
+        self.obstacles = np.zeros((n, k, 3))  # (N, K, 3) x, y, radius [m]
+        self.reach = np.full((n, k), -np.inf)  # (N, K) radius + robot radius [m]
+        self.valid = np.zeros((n, k), dtype=bool)  # (N, K) real (not padding) rows
+        self.counts = np.zeros(n, dtype=np.int64)  # (N,) obstacles per robot
+
+    def __len__(self) -> int:
+        return len(self.worlds)
+
+    def set(self, i: int, world: World) -> None:
+        """Make ``world`` robot i's (its obstacles; the map size must match)."""
+        if (world.width, world.height, world.robot_radius) != (
+            self.width,
+            self.height,
+            self.robot_radius,
+        ):
+            raise ValueError("WorldBatch: every robot's map and radius must be the same")
+        self.worlds[i] = world
+        obstacles = world.obstacles
+        k = len(obstacles)
+        if k > self.obstacles.shape[1]:  # more obstacles than any so far: re-pad everyone
+            worlds = self.worlds
+            self._alloc(len(worlds), k)
+            for j, w in enumerate(worlds):
+                if j != i:
+                    self._fill(j, w.obstacles)
+        self._fill(i, obstacles)
+
+    def _fill(self, i: int, obstacles: np.ndarray) -> None:
+        k = len(obstacles)
+        self.obstacles[i] = 0.0
+        self.obstacles[i, :k] = obstacles
+        self.reach[i] = -np.inf
+        self.reach[i, :k] = [float(r) + self.robot_radius for r in obstacles[:, 2].tolist()]
+        self.valid[i] = False
+        self.valid[i, :k] = True
+        self.counts[i] = k
+
+    def collides(
+        self, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray
+    ) -> np.ndarray:
+        """Whether each robot's disc moving (x0, y0) -> (x1, y1), arrays (N,) [m], touches one
+        of its obstacles; bool (N,). The arithmetic of :meth:`World.collides_one`."""
+        if self.obstacles.shape[1] == 0:
+            return np.zeros(x0.shape, dtype=bool)
+        sx, sy = (x1 - x0)[:, None], (y1 - y0)[:, None]
+        seg_len2 = sx * sx + sy * sy
+        rx = self.obstacles[:, :, 0] - x0[:, None]
+        ry = self.obstacles[:, :, 1] - y0[:, None]
+        moving = seg_len2 > 0
+        t = np.where(moving, (rx * sx + ry * sy) / np.where(moving, seg_len2, 1.0), 0.0)
+        t = np.clip(t, 0.0, 1.0)
+        return (np.hypot(rx - t * sx, ry - t * sy) < self.reach).any(axis=1)
+
+    def out_of_map(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether each robot's disc centred at (x, y), arrays (N,) [m], crosses a wall."""
+        m = self.robot_radius
+        return ~((m <= x) & (x <= self.width - m) & (m <= y) & (y <= self.height - m))

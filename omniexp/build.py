@@ -20,6 +20,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rewards import RewardTerm
 from omniexp.env.states import StateDefinition
 from omniexp.env.terminations import TerminationRule
+from omniexp.env.vector_env import OmniPoseVectorEnv
 from omniexp.errors import ConfigError  # re-exported: ``from omniexp.build import ConfigError``
 from omniexp.sim.kinematics import Kinematics
 
@@ -96,6 +97,17 @@ def make_env(
             task=cast(dict[str, Any], OmegaConf.to_container(e.task)) if "task" in e else None,
             render_mode=render_mode,
         )
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+def make_vector_env(cfg: DictConfig, num_envs: int) -> OmniPoseVectorEnv:
+    """``num_envs`` robots of the training env :func:`make_env` builds, batched: robot i is
+    that env reset with seed ``seed + i`` (:class:`OmniPoseVectorEnv`)."""
+    try:
+        return OmniPoseVectorEnv(num_envs, env=make_env(cfg))
     except ConfigError:
         raise
     except ValueError as exc:

@@ -441,3 +441,35 @@ def test_reset_mask_seed_lists_and_errors() -> None:
         vec.step(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="num_envs"):
         OmniPoseVectorEnv(0)
+
+
+def go_to_pose(env: OmniPoseEnv, obs: np.ndarray) -> np.ndarray:
+    """A proportional controller on the goal entries (dx_body, dy_body, dtheta) of ``obs``."""
+    velocity = np.array([2.0 * obs[0], 2.0 * obs[1], 2.0 * obs[2]], dtype=float)
+    a = env.kinematics.inverse(velocity) / env.kinematics.wheel_limit
+    return a / max(1.0, float(np.abs(a).max()))
+
+
+def test_robots_reaching_their_poses_equal_the_scalar_env() -> None:
+    """Episodes that end by pose_reached (a controller's actions, replayed in the batch)."""
+    cfg = cfg_of("random_tasks", "env.max_episode_steps=150")
+    n, steps, seed = 4, 300, 21
+    actions = np.zeros((steps, n, 3))
+    reached = 0
+    for i in range(n):  # record each robot's controller actions on the scalar env
+        env = make_env(cfg)
+        obs, _ = env.reset(seed=seed + i)
+        done = False
+        for t in range(steps):
+            if done:
+                obs, _ = env.reset()
+                done = False
+                continue
+            actions[t, i] = go_to_pose(env, obs)
+            obs, _, terminated, truncated, info = env.step(actions[t, i])
+            reached += "pose_reached" in info["termination"]
+            done = terminated or truncated
+    assert reached >= n
+    got = vector_rollout(make_vector_env(cfg, n), seed, actions)
+    for i in range(n):
+        check_robot(scalar_next_step(make_env(cfg), seed + i, actions[:, i]), got, i)

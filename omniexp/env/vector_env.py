@@ -187,7 +187,7 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._steps += 1
         distance = np.hypot(x - target[:, 0], y - target[:, 1])
         in_region = distance <= self.d0
-        orientation_error = wrap_angle(target[:, 2] - theta)
+        orientation_error = np.asarray(wrap_angle(target[:, 2] - theta))
         t = TransitionBatch(
             prev_pose=prev,
             pose=pose,
@@ -195,7 +195,7 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             prev_distance=self._distance,
             distance=distance,
             orientation_error=orientation_error,
-            orientation_change=wrap_angle(theta - prev[:, 2]),
+            orientation_change=np.asarray(wrap_angle(theta - prev[:, 2])),
             collided=self.worlds.collides(prev[:, 0], prev[:, 1], x, y),
             out_of_map=self.worlds.out_of_map(x, y),
             in_region=in_region,

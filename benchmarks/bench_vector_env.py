@@ -7,9 +7,11 @@ Goals: >= 1 M robot-steps/s at N = 1024 with the reward terms and termination ru
 paper's setup, random actions, autoresets included), and >= 20 k env-steps/s (robot
 transitions) at N = 64 with a torch actor (the paper's 32-256-32 tanh network) choosing
 Gaussian-noisy actions. The random-task workload (goal_obstacles state, shaped reward,
-pose_reached, a new layout, start and target each episode) is reported beside, not against
-a goal. Prints the CPU, the figures (CPU time and wall time: the machine may be shared) and
-the ratios to the goals; writes JSON (default ``benchmarks/results/vector_env.json``).
+pose_reached, a new layout, start and target each episode) and the paper's setup with every
+term and rule by the per-robot fallback (what a term without a batched form costs) are
+reported beside, not against a goal. Prints the CPU, the figures (CPU time and wall time:
+the machine may be shared) and the ratios to the goals; writes JSON (default
+``benchmarks/results/vector_env.json``).
 """
 
 from __future__ import annotations
@@ -28,11 +30,12 @@ import numpy as np
 import torch
 
 from omniexp.agents.networks import Actor
-from omniexp.env.omni_pose_env import OmniPoseEnv
-from omniexp.env.rewards import CollisionPenalty, OutOfMapPenalty
+from omniexp.env.omni_pose_env import OmniPoseEnv, paper_rewards, paper_terminations
+from omniexp.env.rewards import CollisionPenalty, OutOfMapPenalty, RewardTerm
 from omniexp.env.shaping import PoseProgress, PoseReachedBonus
 from omniexp.env.states import GoalObstaclesState
-from omniexp.env.terminations import OnCollision, OnOutOfMap, PoseReached
+from omniexp.env.terminations import OnCollision, OnOutOfMap, PoseReached, TerminationRule
+from omniexp.env.transition import Transition
 from omniexp.env.vector_env import OmniPoseVectorEnv
 
 ENV_GOAL = 1e6  # robot-steps/s at N = 1024, reward and termination
@@ -66,6 +69,34 @@ def random_task_env() -> OmniPoseEnv:
             "pose_reached": PoseReached(0.01, 0.5),
         },
         task={"start": "random", "target": "random", "layout": "random"},
+    )
+
+
+class ScalarTerm(RewardTerm):
+    """A term seen without its batched form: the vector env's per-robot fallback."""
+
+    def __init__(self, term: RewardTerm) -> None:
+        self.term = term
+
+    def __call__(self, t: Transition) -> float:
+        return self.term(t)
+
+
+class ScalarRule(TerminationRule):
+    """A rule seen without its batched form: the per-robot fallback."""
+
+    def __init__(self, rule: TerminationRule) -> None:
+        self.rule = rule
+
+    def __call__(self, t: Transition) -> bool:
+        return self.rule(t)
+
+
+def fallback_env() -> OmniPoseEnv:
+    """The paper's setup with every reward term and rule by the per-robot fallback."""
+    return OmniPoseEnv(
+        rewards={k: ScalarTerm(v) for k, v in paper_rewards().items()},
+        terminations={k: ScalarRule(v) for k, v in paper_terminations().items()},
     )
 
 
@@ -140,6 +171,8 @@ def main() -> None:
     rounds = range(args.rounds)
     paper = median_dict([env_rate(OmniPoseEnv, 1024, args.steps, seed=r) for r in rounds])
     tasks = median_dict([env_rate(random_task_env, 1024, args.steps, seed=r) for r in rounds])
+    fallback_steps = max(1, args.steps // 10)
+    fallback = median_dict([env_rate(fallback_env, 1024, fallback_steps, seed=r) for r in rounds])
     acting = median_dict([actor_rate(64, args.actor_steps, seed=r) for r in rounds])
     ratios = {
         "n1024_env_cpu": paper["cpu_robot_steps_per_s"] / ENV_GOAL,
@@ -150,6 +183,7 @@ def main() -> None:
     result: dict[str, Any] = {
         "n1024_paper": paper,
         "n1024_random_tasks": tasks,
+        "n1024_paper_per_robot_fallback": fallback,
         "n64_actor_noise": acting,
         "goals": {"n1024_robot_steps_per_s": ENV_GOAL, "n64_env_steps_per_s": ACTOR_GOAL},
         "ratio_to_goal": ratios,
@@ -168,6 +202,7 @@ def main() -> None:
     for name, row, key in (
         ("N = 1024, paper (R1-R6, 3 rules), random actions", paper, "robot_steps_per_s"),
         ("N = 1024, random tasks (goal_obstacles, shaped)", tasks, "robot_steps_per_s"),
+        ("N = 1024, paper, terms and rules by the fallback", fallback, "robot_steps_per_s"),
         ("N = 64, torch actor + Gaussian noise", acting, "env_steps_per_s"),
     ):
         print(f"  {row['cpu_' + key] / 1e6:6.3f} | {row['wall_' + key] / 1e6:6.3f} M/s  {name}")

@@ -28,7 +28,7 @@ class RewardTerm:
 
     def batch(self, t: TransitionBatch) -> np.ndarray:
         """The term for N robots, float64 (N,): ``__call__`` per robot unless overridden."""
-        return np.array([self(t.transition(i)) for i in range(len(t))], dtype=float)
+        return np.array([self(one) for one in t.transitions()], dtype=float)
 
 
 def _non_negative(key: str, value: float) -> float:

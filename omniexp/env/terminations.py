@@ -24,7 +24,7 @@ class TerminationRule:
 
     def batch(self, t: TransitionBatch) -> np.ndarray:
         """The rule for N robots, bool (N,): ``__call__`` per robot unless overridden."""
-        return np.array([bool(self(t.transition(i))) for i in range(len(t))], dtype=bool)
+        return np.array([bool(self(one)) for one in t.transitions()], dtype=bool)
 
 
 class OnCollision(TerminationRule):

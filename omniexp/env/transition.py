@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -53,8 +53,9 @@ class TransitionBatch:
 
     Attributes are :class:`Transition`'s, each with a leading robot axis: poses and
     ``target`` / ``wheel_speeds`` shape (N, 3), floats (N,) float64, flags (N,) bool,
-    ``step`` (N,) int64. :meth:`transition` gives robot i's scalar record (the fallback of
-    terms and rules without a batched form).
+    ``step`` (N,) int64. :meth:`transition` gives robot i's scalar record, :meth:`transitions`
+    all of them (the fallback of terms and rules without a batched form). The arrays are
+    not to be changed once built.
     """
 
     prev_pose: np.ndarray
@@ -70,6 +71,7 @@ class TransitionBatch:
     region_entered_before: np.ndarray
     wheel_speeds: np.ndarray
     step: np.ndarray
+    _scalar: list[Transition] = field(default_factory=list, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.distance)
@@ -79,6 +81,12 @@ class TransitionBatch:
         """wrap(theta_target - theta_prev) before the step [rad], (N,), in [-pi, pi]."""
         delta = self.target[:, 2] - self.prev_pose[:, 2]
         return np.arctan2(np.sin(delta), np.cos(delta))
+
+    def transitions(self) -> list[Transition]:
+        """Every robot's :meth:`transition`, built once per batch (the fallbacks share it)."""
+        if not self._scalar:
+            self._scalar.extend(self.transition(i) for i in range(len(self)))
+        return self._scalar
 
     def transition(self, i: int) -> Transition:
         """Robot i's step as the scalar :class:`Transition` (Python floats and bools)."""

@@ -79,3 +79,32 @@ def test_her_replay_buffer_accepts_it() -> None:
     )
     model.learn(total_timesteps=160)
     assert model.replay_buffer.size() > 0
+
+
+def test_the_observer_sees_any_env_as_the_goal_env_does() -> None:
+    """GoalObserver on another env in the same state (another state definition, the layouts
+    changing every episode) gives the goal env's observation bit for bit."""
+    from omniexp.env.goal_env import GoalObserver
+    from omniexp.env.omni_pose_env import OmniPoseEnv
+    from omniexp.env.states import GoalRelativeState
+
+    goal_env = OmniPoseGoalEnv(max_episode_steps=30)
+    other = OmniPoseEnv(state=GoalRelativeState(normalize=True), max_episode_steps=30)
+    observer = GoalObserver(n_obstacles=2, sensing_range=2.0)
+    rng = np.random.default_rng(1)
+    layouts = set()
+    for episode in range(4):
+        obs, _ = goal_env.reset(seed=episode)
+        other.reset(options={"task": goal_env.env.task})
+        layouts.add(goal_env.env.layout_seed)
+        done = False
+        while not done:
+            seen = observer.observe(other)
+            for key in obs:
+                np.testing.assert_array_equal(seen[key], obs[key], err_msg=key)
+                assert seen[key].dtype == obs[key].dtype == np.float32
+            action = rng.uniform(-1, 1, 3).astype(np.float32)
+            obs, _, terminated, truncated, _ = goal_env.step(action)
+            other.step(action)
+            done = terminated or truncated
+    assert len(layouts) == 4

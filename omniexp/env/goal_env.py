@@ -34,6 +34,48 @@ from gymnasium import spaces
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.states import GoalObstaclesState
 from omniexp.env.terminations import OnCollision, OnOutOfMap
+from omniexp.sim.world import World
+
+
+class GoalObserver:
+    """The goal env's dict observation of any :class:`OmniPoseEnv`'s current state: what an
+    agent trained on ``omniexp/OmniPoseGoal-v0`` sees, computed from the pose, target and
+    layout of an env with another state definition (``python -m omniexp.evaluate`` drives
+    SB3 models this way on the test episodes of a run).
+
+    Args:
+        n_obstacles, sensing_range: the obstacle sensing (``goal_obstacles``, raw) [m].
+    """
+
+    def __init__(self, n_obstacles: int = 2, sensing_range: float = 2.0) -> None:
+        self.sensing = GoalObstaclesState(n_obstacles=n_obstacles, sensing_range=sensing_range)
+        self.n_sensed = 3 * self.sensing.n_obstacles
+        self._world: World | None = None
+
+    @staticmethod
+    def goal(world: World, pose: np.ndarray) -> np.ndarray:
+        """A pose (x [m], y [m], theta [rad]) as a goal: x / W, y / H (clipped to [0, 1]),
+        sin theta, cos theta; float32 (4,)."""
+        x, y, theta = (float(v) for v in pose)
+        xy = np.clip([x / world.width, y / world.height], 0.0, 1.0)
+        return np.array([*xy, math.sin(theta), math.cos(theta)], dtype=np.float32)
+
+    def observe(self, env: OmniPoseEnv, sensed: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """``observation`` / ``achieved_goal`` / ``desired_goal`` of ``env`` now; ``sensed``:
+        the obstacle entries if already computed (the goal env's own state gives them)."""
+        if sensed is None:
+            if env.world is not self._world:  # a new layout: sense its obstacles
+                self.sensing.bind(env.world)
+                self._world = env.world
+            x, y, theta = env.pose.tolist()
+            tx, ty, ttheta = env.target.tolist()
+            sensed = self.sensing.observe_floats(x, y, theta, (tx, ty, ttheta))[-self.n_sensed :]
+        achieved = self.goal(env.world, env.pose)
+        return {
+            "observation": np.concatenate([achieved, sensed]).astype(np.float32),
+            "achieved_goal": achieved,
+            "desired_goal": self.goal(env.world, env.target),
+        }
 
 
 class OmniPoseGoalEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
@@ -64,7 +106,8 @@ class OmniPoseGoalEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             )
         self.position_tol = float(position_tol)
         self.orientation_tol = math.radians(orientation_tol_deg)
-        self._sensing = GoalObstaclesState(n_obstacles=n_obstacles, sensing_range=sensing_range)
+        self.observer = GoalObserver(n_obstacles, sensing_range)
+        self._sensing = self.observer.sensing
         env_kwargs.setdefault("task", {"start": "random", "target": "random", "layout": "random"})
         env_kwargs.setdefault(
             "terminations", {"collision": OnCollision(), "out_of_map": OnOutOfMap()}
@@ -73,7 +116,7 @@ class OmniPoseGoalEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.env = OmniPoseEnv(state=self._sensing, **env_kwargs)
         self.render_mode = self.env.render_mode
         self.action_space = self.env.action_space
-        self._n_sensed = 3 * self._sensing.n_obstacles
+        self._n_sensed = self.observer.n_sensed
         low = np.array([0.0, 0.0, -1.0, -1.0], dtype=np.float32)
         high = np.ones(4, dtype=np.float32)
         box = self.env.observation_space
@@ -93,19 +136,10 @@ class OmniPoseGoalEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         )
 
     def _goal(self, pose: np.ndarray) -> np.ndarray:
-        w, h = self.env.world.width, self.env.world.height
-        x, y, theta = (float(v) for v in pose)
-        xy = np.clip([x / w, y / h], 0.0, 1.0)
-        return np.array([*xy, math.sin(theta), math.cos(theta)], dtype=np.float32)
+        return self.observer.goal(self.env.world, pose)
 
     def _observe(self, state_obs: np.ndarray) -> dict[str, np.ndarray]:
-        achieved = self._goal(self.env.pose)
-        observation = np.concatenate([achieved, state_obs[-self._n_sensed :]]).astype(np.float32)
-        return {
-            "observation": observation,
-            "achieved_goal": achieved,
-            "desired_goal": self._goal(self.env.target),
-        }
+        return self.observer.observe(self.env, state_obs[-self._n_sensed :])
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.config import build_error, check_buffer_memory
 from omniexp.env.actions import ActionDefinition
+from omniexp.env.goal_env import GoalObserver, OmniPoseGoalEnv
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rewards import RewardTerm
 from omniexp.env.states import StateDefinition
@@ -55,46 +56,84 @@ def _named(nodes: Any, key: str, kind: type) -> dict[str, Any]:
     }
 
 
+def _env_kwargs(cfg: DictConfig, evaluation: bool) -> dict[str, Any]:
+    """:class:`OmniPoseEnv` arguments of ``cfg.env`` and ``cfg.action``: the world, the
+    kinematics, the task; not the state, reward or termination."""
+    e = cfg.env
+    kin = Kinematics(
+        wheel_radius=float(e.kinematics.wheel_radius),
+        body_radius=float(e.kinematics.body_radius),
+        wheel_angles_deg=tuple(e.kinematics.wheel_angles_deg),
+        variant=e.kinematics.variant,
+        wheel_limit=float(e.kinematics.wheel_limit),
+    )
+    obstacles = e.obstacles
+    explicit = obstacles.get("explicit")
+    return {
+        "kinematics": kin,
+        "action": _instantiate(cfg.action, "action", ActionDefinition),
+        "dt": float(e.dt),
+        "width": float(e.width),
+        "height": float(e.height),
+        "start": list(e.start),
+        "target": list(e.target),
+        "d0": float(e.d0),
+        "max_episode_steps": int(e.max_episode_steps),
+        "obstacles": cast(list[list[float]], OmegaConf.to_container(explicit))
+        if explicit is not None
+        else None,
+        "obstacle_count": int(obstacles.count),
+        "obstacle_diameter_range": list(obstacles.diameter_range),
+        "layout_seed": int(obstacles.layout_seed),
+        "clearance": float(obstacles.clearance),
+        "random_start_prob": 0.0 if evaluation else float(e.get("random_start_prob", 0.0)),
+        "task": cast(dict[str, Any], OmegaConf.to_container(e.task)) if "task" in e else None,
+    }
+
+
 def make_env(
     cfg: DictConfig, render_mode: str | None = None, evaluation: bool = False
 ) -> OmniPoseEnv:
     """The env described by ``cfg.env``, ``cfg.state``, ``cfg.action``, ``cfg.reward`` and
     ``cfg.termination``. An ``evaluation`` env always starts from ``env.start``."""
-    e = cfg.env
     try:
-        kin = Kinematics(
-            wheel_radius=float(e.kinematics.wheel_radius),
-            body_radius=float(e.kinematics.body_radius),
-            wheel_angles_deg=tuple(e.kinematics.wheel_angles_deg),
-            variant=e.kinematics.variant,
-            wheel_limit=float(e.kinematics.wheel_limit),
-        )
-        obstacles = e.obstacles
-        explicit = obstacles.get("explicit")
         return OmniPoseEnv(
-            kinematics=kin,
+            **_env_kwargs(cfg, evaluation),
             state=_instantiate(cfg.state, "state", StateDefinition),
-            action=_instantiate(cfg.action, "action", ActionDefinition),
             rewards=_named(cfg.reward.terms, "reward.terms", RewardTerm),
             terminations=_named(cfg.termination.rules, "termination.rules", TerminationRule),
             reward_scale=float(cfg.reward.scale),
-            dt=float(e.dt),
-            width=float(e.width),
-            height=float(e.height),
-            start=list(e.start),
-            target=list(e.target),
-            d0=float(e.d0),
-            max_episode_steps=int(e.max_episode_steps),
-            obstacles=cast(list[list[float]], OmegaConf.to_container(explicit))
-            if explicit is not None
-            else None,
-            obstacle_count=int(obstacles.count),
-            obstacle_diameter_range=list(obstacles.diameter_range),
-            layout_seed=int(obstacles.layout_seed),
-            clearance=float(obstacles.clearance),
-            random_start_prob=0.0 if evaluation else float(e.get("random_start_prob", 0.0)),
-            task=cast(dict[str, Any], OmegaConf.to_container(e.task)) if "task" in e else None,
             render_mode=render_mode,
+        )
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+def goal_observer(cfg: DictConfig) -> GoalObserver:
+    """The goal env's observation for ``cfg``: obstacle sensing as ``cfg.state`` has it
+    (``n_obstacles``, ``sensing_range``; the goal env's defaults for a state without)."""
+    s = cfg.state
+    try:
+        return GoalObserver(int(s.get("n_obstacles", 2)), float(s.get("sensing_range", 2.0)))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+def make_goal_env(cfg: DictConfig) -> OmniPoseGoalEnv:
+    """``omniexp/OmniPoseGoal-v0`` on the world, kinematics, action, episode length and task
+    distribution of ``cfg`` (a training env), with :func:`goal_observer`'s sensing and the
+    sparse reward at ``trainer.goal_position_tol`` / ``goal_orientation_tol_deg``. The
+    state, reward and termination groups are not used: the goal env has its own."""
+    observer = goal_observer(cfg)
+    try:
+        return OmniPoseGoalEnv(
+            position_tol=float(cfg.trainer.goal_position_tol),
+            orientation_tol_deg=float(cfg.trainer.goal_orientation_tol_deg),
+            n_obstacles=observer.sensing.n_obstacles,
+            sensing_range=observer.sensing.sensing_range,
+            **_env_kwargs(cfg, evaluation=False),
         )
     except ConfigError:
         raise

@@ -3,6 +3,8 @@
 ``python -m omniexp.evaluate RUN_DIR... [--policy best|last] [--episodes N] [--layouts A:B]
 [--seed S] [--controller reference] [--out PATH]``
 
+``python -m omniexp.evaluate [RUN_DIR | CONFIG.yaml] --sb3 MODEL.zip [...]``
+
 Rebuilds each run's env from its ``resolved_config.yaml`` and drives a policy greedily (no
 noise) on a set of test episodes (omniexp/env/tasks.py):
 
@@ -17,6 +19,22 @@ noise) on a set of test episodes (omniexp/env/tasks.py):
 ``trainer.final_policy=best`` run, else ``last``). ``--controller reference`` drives the
 classical reference controller (omniexp/controllers/reference.py, the floor) on exactly the same
 episodes instead, ending on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
+
+A Stable-Baselines3 model trained on ``omniexp/OmniPoseGoal-v0`` (``benchmarks/peer_sb3.py``)
+is judged on the same episodes, in the same env, by the same rules:
+
+- a *peer folder* (``resolved_config.yaml`` + ``model.zip``, no ``checkpoints/``: what
+  ``benchmarks/peer_sb3.py --out`` writes) is evaluated like a run folder, its ``model.zip``
+  being its policy;
+- ``--sb3 MODEL.zip`` evaluates that model on the episodes of the one run folder or config
+  YAML given (default: the model's folder), and writes beside the model.
+
+The test episodes run in the config's own evaluation env (``make_env``: its terminations,
+e.g. ``pose_reached``, and ``env.max_episode_steps``), exactly as for omniexp's policies;
+the model is driven greedily (``predict(..., deterministic=True)``) on the goal env's dict
+observation of that env's state (:class:`~omniexp.env.goal_env.GoalObserver`, the sensing of
+``state.n_obstacles`` / ``state.sensing_range``). The algorithm (SAC, TD3, ...) is read from
+the model file; models trained behind ``VecNormalize`` are not supported.
 
 Per run it writes ``evaluation.json`` (``evaluation_reference.json`` for the controller, so
 the two never overwrite each other; or ``--out``, a file for one run or a folder for several):
@@ -34,10 +52,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from omniexp.build import ConfigError, make_env
+from omniexp.build import ConfigError, goal_observer, make_env
 from omniexp.config import register_resolvers
+from omniexp.env.goal_env import GoalObserver
+from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy
 from omniexp.env.tasks import TaskError, episode_set
 from omniexp.errors import CheckpointError
@@ -45,6 +66,8 @@ from omniexp.runfiles import config_file
 from omniexp.train.protocol import Tolerance, run_set
 
 POLICIES = ("best", "last")
+#: The SB3 model of a peer folder (``benchmarks/peer_sb3.py``).
+PEER_MODEL = "model.zip"
 COLUMNS = (
     "within_goal_rate",
     "success_rate",
@@ -78,6 +101,76 @@ def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, whic
     return actor_policy(actor)
 
 
+class GoalPolicy:
+    """An SB3 model as a :data:`Policy` of an :class:`OmniPoseEnv`: it ignores the env's own
+    observation and acts greedily on the goal env's observation of the env's state."""
+
+    def __init__(self, model: Any, env: OmniPoseEnv, observer: GoalObserver) -> None:
+        self.model, self.env, self.observer = model, env, observer
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        action, _ = self.model.predict(self.observer.observe(self.env), deterministic=True)
+        return np.asarray(action, dtype=np.float32).reshape(self.env.action_space.shape)
+
+
+def sb3_class(path: Path) -> Any:
+    """The SB3 (or sb3-contrib) algorithm class that saved ``path``, read from the file."""
+    import importlib
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+        module = str(data["policy_class"]["__module__"])  # e.g. stable_baselines3.sac.policies
+    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile) as exc:
+        raise CheckpointError(f"{path}: not a Stable-Baselines3 model file ({exc})") from None
+    package = module.rsplit(".", 1)[0]
+    try:
+        return getattr(importlib.import_module(package), package.rsplit(".", 1)[-1].upper())
+    except (ImportError, AttributeError):
+        raise CheckpointError(f"{path}: saved by {package}, which cannot be imported") from None
+
+
+def load_sb3_policy(path: Path, env: OmniPoseEnv, observer: GoalObserver) -> GoalPolicy:
+    """The SB3 model at ``path`` driving ``env``; its observation space must be the goal
+    env's for the config (``observer``)."""
+    cls = sb3_class(path)
+    # the replay buffer is not saved with the model: a one-row plain buffer instead of HER's
+    # (which would need the training env)
+    none = {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
+    model = cls.load(path, device="cpu", custom_objects=none)
+    space = getattr(model.observation_space, "spaces", {})
+    want = {"observation": 4 + observer.n_sensed, "achieved_goal": 4, "desired_goal": 4}
+    got = {key: getattr(space.get(key), "shape", (None,))[0] for key in want}
+    if got != want:
+        raise CheckpointError(
+            f"{path}: the model observes {got}, the config's goal env {want} "
+            "(state.n_obstacles obstacles, 3 entries each)"
+        )
+    if model.action_space.shape != env.action_space.shape:
+        raise CheckpointError(
+            f"{path}: the model acts in {model.action_space.shape}, the config's env in "
+            f"{env.action_space.shape} (action)"
+        )
+    return GoalPolicy(model, env, observer)
+
+
+def is_peer_folder(path: Path) -> bool:
+    """A folder with an SB3 ``model.zip`` and no omniexp checkpoint."""
+    return (path / PEER_MODEL).is_file() and not (path / "checkpoints" / "last.pt").is_file()
+
+
+def _load_config(source: Path) -> DictConfig:
+    """A run folder's config, or a config YAML (e.g. a ``resolved_config.yaml``)."""
+    path = source if source.is_file() else config_file(source)
+    if not path.is_file():
+        raise ConfigError(f"{source}: no resolved_config.yaml (a run folder or a config YAML)")
+    cfg = OmegaConf.load(path)
+    if not isinstance(cfg, DictConfig) or "env" not in cfg or "trainer" not in cfg:
+        raise ConfigError(f"{path}: not a composed omniexp config (needs env and trainer)")
+    return cfg
+
+
 def _layouts(text: str | None) -> tuple[int, int] | None:
     if text is None:
         return None
@@ -97,11 +190,18 @@ def evaluate_run(
     layouts: tuple[int, int] | None,
     seed: int | None,
     controller: str | None,
+    sb3: Path | None = None,
 ) -> dict[str, Any]:
     """One run's evaluation record: what was evaluated on which episodes, the summary and
-    the episodes."""
-    cfg = OmegaConf.load(config_file(run_dir))
-    assert isinstance(cfg, DictConfig)
+    the episodes. ``sb3``: that SB3 model on ``run_dir``'s episodes (a run folder or a
+    config YAML); a peer folder's own model without."""
+    cfg = _load_config(run_dir)
+    if sb3 is None and controller is None and is_peer_folder(run_dir):
+        sb3 = run_dir / PEER_MODEL
+    if sb3 is not None and policy_name is not None:
+        raise ConfigError("--policy: an SB3 model has one policy; drop --policy")
+    if sb3 is None and controller is None and run_dir.is_file():
+        raise ConfigError(f"{run_dir}: a config file has no policy; add --sb3 MODEL.zip")
     t = cfg.trainer
     env = make_env(cfg, evaluation=True)
     count = int(t.get("test_episodes", 100)) if episodes is None else episodes
@@ -121,6 +221,12 @@ def evaluate_run(
         env.terminations = reference_terminations()
         policy: Any = ReferenceController(env)
         which = "reference"
+    elif sb3 is not None:
+        import torch
+
+        torch.set_num_threads(1)
+        policy = load_sb3_policy(sb3, env, goal_observer(cfg))
+        which = f"sb3:{type(policy.model).__name__}"
     else:
         import torch
 
@@ -133,6 +239,7 @@ def evaluate_run(
     return {
         "run_dir": str(run_dir),
         "policy": which,
+        **({"model": str(sb3)} if sb3 is not None else {}),
         "seed": draw_seed,
         "layouts": list(layouts) if layouts else None,
         "task": OmegaConf.to_container(cfg.env.task) if "task" in cfg.env else None,
@@ -142,10 +249,12 @@ def evaluate_run(
     }
 
 
-def _out_path(run_dir: Path, out: Path | None, several: bool, controller: str | None) -> Path:
+def _out_path(
+    run_dir: Path, out: Path | None, several: bool, controller: str | None, model: str | None
+) -> Path:
     name = "evaluation_reference.json" if controller == "reference" else "evaluation.json"
-    if out is None:
-        return run_dir / name
+    if out is None:  # an SB3 model's evaluation lands beside the model
+        return Path(model).parent / name if model else run_dir / name
     if several or out.is_dir():
         out.mkdir(parents=True, exist_ok=True)
         return out / f"{run_dir.name}_{name}" if several else out / name
@@ -162,13 +271,16 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("run_dirs", type=Path, nargs="+")
+    parser.add_argument(
+        "run_dirs", type=Path, nargs="*", help="run or peer folders (with --sb3: one, or a YAML)"
+    )
     parser.add_argument("--policy", help="best | last (default: the run's shipped policy)")
     parser.add_argument("--episodes", type=int, help="episodes (default: the run's test set)")
     parser.add_argument("--layouts", help="A:B: random layouts A .. B-1, spread evenly")
     parser.add_argument("--seed", type=int, help="seed of the episodes (default: test_seed)")
     parser.add_argument("--controller", help="reference: the classical controller instead")
     parser.add_argument("--out", type=Path, help="output file (one run) or folder")
+    parser.add_argument("--sb3", type=Path, help="an SB3 model (.zip) on the given episodes")
     args = parser.parse_args(argv)
     try:
         if args.policy is not None and args.policy not in POLICIES:
@@ -180,6 +292,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.seed is not None and args.seed < 0:
             raise ConfigError(f"--seed: must be >= 0, got {args.seed}")
         layouts = _layouts(args.layouts)
+        if args.sb3 is not None:
+            if args.controller is not None:
+                raise ConfigError("--sb3: drives the model; drop --controller")
+            if not args.sb3.is_file():
+                raise ConfigError(f"--sb3: no model file {args.sb3}")
+            if len(args.run_dirs) > 1:
+                raise ConfigError("--sb3: one model on one run folder or config YAML")
+            args.run_dirs = args.run_dirs or [args.sb3.parent]
+        if not args.run_dirs:
+            raise ConfigError("give a run folder (or --sb3 MODEL.zip)")
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -191,9 +313,9 @@ def main(argv: list[str] | None = None) -> int:
     for run_dir in args.run_dirs:
         try:
             record = evaluate_run(
-                run_dir, args.policy, args.episodes, layouts, args.seed, args.controller
+                run_dir, args.policy, args.episodes, layouts, args.seed, args.controller, args.sb3
             )
-            path = _out_path(run_dir, args.out, several, args.controller)
+            path = _out_path(run_dir, args.out, several, args.controller, record.get("model"))
             tmp = path.with_name(f".{path.name}.tmp")
             tmp.write_text(json.dumps(record, indent=1) + "\n")
             tmp.replace(path)

@@ -1,0 +1,173 @@
+"""The SB3 peer (benchmarks/peer_sb3.py) and ``omniexp.evaluate --sb3``: a model trained on
+``omniexp/OmniPoseGoal-v0`` is judged on the episodes, rules and tolerance omniexp's policies
+are judged on."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+from omegaconf import DictConfig, OmegaConf
+
+from omniexp import evaluate
+from omniexp.build import make_env, make_goal_env
+from omniexp.env.goal_env import GoalObserver
+from omniexp.env.tasks import episode_set
+from omniexp.sim.kinematics import Kinematics
+from omniexp.train.protocol import SUMMARY_KEYS, Tolerance, run_set
+
+ROOT = Path(__file__).resolve().parent.parent
+ANY_POSE = ("experiment=any_pose", "env.max_episode_steps=300", "trainer.test_episodes=24")
+
+
+class ScriptedModel:
+    """A stand-in for an SB3 model: ``predict`` drives straight at the goal of a goal-env
+    observation (position and heading, proportional, through the inverse kinematics), so
+    that some episodes reach the pose and some hit an obstacle."""
+
+    def __init__(self, width: float = 10.0, height: float = 10.0) -> None:
+        self.width, self.height = width, height
+        self.kinematics = Kinematics()
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(-2, 2, (10,), np.float32),
+                "achieved_goal": spaces.Box(-1, 1, (4,), np.float32),
+                "desired_goal": spaces.Box(-1, 1, (4,), np.float32),
+            }
+        )
+        self.action_space = spaces.Box(-1, 1, (3,), np.float32)
+        self.calls = 0
+
+    @classmethod
+    def load(cls, path: Path, **kwargs: Any) -> ScriptedModel:
+        return cls()
+
+    def predict(self, obs: dict[str, np.ndarray], deterministic: bool = False) -> tuple:
+        assert deterministic
+        self.calls += 1
+        a, d = obs["achieved_goal"].astype(float), obs["desired_goal"].astype(float)
+        ex, ey = (d[0] - a[0]) * self.width, (d[1] - a[1]) * self.height
+        s, c = a[2], a[3]
+        dtheta = math.atan2(d[2] * c - d[3] * s, d[3] * c + d[2] * s)
+        gain = min(3.0, 0.5 / max(math.hypot(ex, ey), 1e-9))
+        vx, vy = gain * (c * ex + s * ey), gain * (-s * ex + c * ey)
+        wheels = self.kinematics.inverse_one(vx, vy, 2.0 * dtheta)
+        action = np.clip(np.array(wheels) / self.kinematics.wheel_limit, -1, 1)
+        return action.astype(np.float32), None
+
+
+@pytest.fixture
+def any_pose_yaml(compose_cfg: Callable[..., DictConfig], tmp_path: Path) -> Path:
+    path = tmp_path / "resolved_config.yaml"
+    path.write_text(OmegaConf.to_yaml(compose_cfg(*ANY_POSE), resolve=True))
+    return path
+
+
+@pytest.fixture
+def scripted(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
+    """A model file whose loading gives a :class:`ScriptedModel`."""
+    monkeypatch.setattr(evaluate, "sb3_class", lambda path: ScriptedModel)
+    model = tmp_path / "models" / "scripted.zip"
+    model.parent.mkdir()
+    model.write_bytes(b"")
+    return model
+
+
+def test_the_sb3_path_runs_the_episodes_of_the_goal_env_by_the_run_rules(
+    any_pose_yaml: Path, scripted: Path
+) -> None:
+    """A scripted goal-env policy gives the same episodes, row for row, through
+    ``omniexp.evaluate --sb3`` (the run's own evaluation env, observed by GoalObserver) and
+    through the goal env itself on the run's test tasks under the run's termination rules."""
+    assert evaluate.main([str(any_pose_yaml), "--sb3", str(scripted)]) == 0
+    record = json.loads((scripted.parent / "evaluation.json").read_text())  # beside the model
+    assert record["policy"] == "sb3:ScriptedModel"
+    assert record["tolerance"] == {"position": 0.02, "orientation_deg": 1.0}
+
+    cfg = OmegaConf.load(any_pose_yaml)
+    assert isinstance(cfg, DictConfig)
+    goal_env = make_goal_env(cfg)
+    goal_env.env.terminations = make_env(cfg).terminations  # collision, out_of_map, pose_reached
+    inner = goal_env.env
+    model = ScriptedModel()
+    tasks = episode_set(inner.task_distribution, inner.configured_task, 2, 24, "test")
+    summary, rows = run_set(
+        inner,
+        lambda obs: model.predict(goal_env._observe(obs), deterministic=True)[0],
+        tasks,
+        Tolerance(0.02, 1.0),
+    )
+    assert record["episodes"] == json.loads(json.dumps(rows))
+    assert record["summary"] == summary
+    assert set(record["summary"]) == set(SUMMARY_KEYS)
+    # the rules matter on these episodes: some reach the pose, some crash, all on test layouts
+    assert 0 < summary["within_goal_rate"] < 1 and summary["collision_rate"] > 0
+    assert {"pose_reached", "collision"} <= {r["termination"] for r in rows}
+    assert all(r["episode_length"] <= 300 for r in rows)
+
+
+def test_the_episodes_are_the_ones_an_omniexp_run_is_tested_on(
+    any_pose_yaml: Path, scripted: Path
+) -> None:
+    """Same config, same test set: the reference controller's episodes on the config and the
+    SB3 model's are the same tasks in the same order."""
+    out = any_pose_yaml.parent / "floor.json"
+    assert evaluate.main([str(any_pose_yaml), "--sb3", str(scripted), "--episodes", "5"]) == 0
+    run_dir = any_pose_yaml.parent
+    assert evaluate.main([str(run_dir), "--controller", "reference", "--episodes", "5",
+                          "--out", str(out)]) == 0  # fmt: skip
+    peer = json.loads((scripted.parent / "evaluation.json").read_text())["episodes"]
+    floor = json.loads(out.read_text())["episodes"]
+    keys = ("layout_seed", "start", "target")
+    assert [[e[k] for k in keys] for e in peer] == [[e[k] for k in keys] for e in floor]
+
+
+def test_the_observer_is_sized_by_the_config(compose_cfg: Callable[..., DictConfig]) -> None:
+    cfg = compose_cfg(*ANY_POSE, "state.n_obstacles=3")
+    assert make_goal_env(cfg).observation_space["observation"].shape == (13,)
+    from omniexp.build import goal_observer
+
+    assert isinstance(goal_observer(cfg), GoalObserver) and goal_observer(cfg).n_sensed == 9
+
+
+@pytest.mark.parametrize(
+    ("configs", "args", "message"),
+    [
+        (1, ["--controller", "reference"], "error: --sb3: drives the model; drop --controller"),
+        (1, ["--policy", "best"], "--policy: an SB3 model has one policy"),
+        (2, [], "error: --sb3: one model on one run folder or config YAML"),
+    ],
+)
+def test_bad_sb3_arguments_are_one_line_errors(
+    any_pose_yaml: Path,
+    scripted: Path,
+    capsys: pytest.CaptureFixture[str],
+    configs: int,
+    args: list[str],
+    message: str,
+) -> None:
+    assert evaluate.main([*[str(any_pose_yaml)] * configs, "--sb3", str(scripted), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+def test_a_config_file_needs_a_model(any_pose_yaml: Path, capsys: pytest.CaptureFixture) -> None:
+    assert evaluate.main([str(any_pose_yaml)]) == 2
+    assert "a config file has no policy; add --sb3" in capsys.readouterr().err
+
+
+def load_peer_script() -> Any:
+    spec = importlib.util.spec_from_file_location("peer_sb3", ROOT / "benchmarks" / "peer_sb3.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["peer_sb3"] = module
+    spec.loader.exec_module(module)
+    return module

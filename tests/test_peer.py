@@ -171,3 +171,59 @@ def load_peer_script() -> Any:
     sys.modules["peer_sb3"] = module
     spec.loader.exec_module(module)
     return module
+
+
+def test_the_peer_starts_from_the_zoo_parking_values(
+    compose_cfg: Callable[..., DictConfig],
+) -> None:
+    peer = load_peer_script()
+    hp = peer.hyperparameters(compose_cfg("experiment=any_pose"), None, None)
+    assert {k: hp[k] for k in ("gamma", "learning_rate", "tau", "batch_size", "ent_coef")} == {
+        "gamma": 0.98, "learning_rate": 1.5e-3, "tau": 0.005, "batch_size": 512, "ent_coef": "auto"
+    }  # fmt: skip
+    assert hp["policy_kwargs"] == {"net_arch": [512, 512, 512]}
+    assert hp["replay_buffer_kwargs"] == {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
+    assert hp["learning_starts"] == 800  # one any_pose episode: HER samples finished episodes
+    assert hp["buffer_size"] == 500_000  # 1e6 capped at the budget
+
+
+@pytest.mark.slow
+def test_a_trained_peer_is_evaluated_like_a_run(tmp_path: Path) -> None:
+    """A few hundred steps of SAC + HER: the folder holds the model, its config and
+    evaluation.json with the summary keys of a run's test_* figures, which omniexp.evaluate
+    reproduces from the folder and from ``--sb3``."""
+    peer, out = load_peer_script(), tmp_path / "peer"
+    small = ["--net-arch", "32,32", "--batch-size", "32"]
+    overrides = ["env.max_episode_steps=100", "trainer.test_episodes=6"]
+    assert peer.main(["--steps", "300", "--seed", "1", "--out", str(out), *small, *overrides]) == 0
+    assert {p.name for p in out.iterdir()} >= {
+        "model.zip", "resolved_config.yaml", "peer.json", "metrics.json", "evaluation.json"
+    }  # fmt: skip
+    record = json.loads((out / "evaluation.json").read_text())
+    assert record["policy"] == "sb3:SAC" and set(record["summary"]) == set(SUMMARY_KEYS)
+    assert record["summary"]["episodes"] == len(record["episodes"]) == 6
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["env_steps"] == 300 and metrics["wall_time_s"] > 0
+    assert {k: metrics[f"test_{k}"] for k in SUMMARY_KEYS} == record["summary"]
+    assert evaluate.main([str(out), "--out", str(tmp_path / "again.json")]) == 0
+    again = json.loads((tmp_path / "again.json").read_text())
+    assert again["episodes"] == record["episodes"]
+    config = out / "resolved_config.yaml"
+    sb3 = tmp_path / "sb3.json"
+    assert evaluate.main([str(config), "--sb3", str(out / "model.zip"), "--out", str(sb3)]) == 0
+    assert json.loads(sb3.read_text())["summary"] == record["summary"]
+    # the same folder refuses a second peer unless told
+    assert peer.main(["--steps", "300", "--out", str(out)]) == 2
+
+
+def test_a_model_for_another_goal_env_is_a_one_line_error(
+    any_pose_yaml: Path, compose_cfg: Callable[..., DictConfig], tmp_path: Path, capsys: Any
+) -> None:
+    from stable_baselines3 import SAC
+
+    env = make_goal_env(compose_cfg(*ANY_POSE, "state.n_obstacles=3"))
+    model = SAC("MultiInputPolicy", env, policy_kwargs={"net_arch": [8]}, device="cpu")
+    model.save(tmp_path / "other.zip")
+    assert evaluate.main([str(any_pose_yaml), "--sb3", str(tmp_path / "other.zip")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the model observes" in err[0] and "state.n_obstacles" in err[0]

@@ -1,0 +1,198 @@
+"""The SB3 peer of ``experiment=any_pose``: SAC + ``HerReplayBuffer`` on the same randomized
+task and env-step budget, judged by ``python -m omniexp.evaluate`` on the same test episodes.
+
+    python benchmarks/peer_sb3.py --steps 500000 --seed 0 --out peers/sac_her_s0
+    nox -s peer -- --steps 2000 --seed 0
+    python benchmarks/peer_sb3.py --steps 300 --out /tmp/peer env.max_episode_steps=100
+
+What it trains: ``omniexp/OmniPoseGoal-v0`` (omniexp/env/goal_env.py; dict observation, sparse
+reward at ``trainer.goal_position_tol`` / ``goal_orientation_tol_deg``, episodes ending on
+collision, leaving the map or ``env.max_episode_steps``) built by ``omniexp.build.make_goal_env``
+from the config composed from conf/ with ``experiment=any_pose`` (plus any Hydra overrides given
+after the options): a random start, target and layout every episode, the same world,
+kinematics, action and episode length as the omniexp runs, training layouts only.
+
+Hyperparameters: RL Zoo (DLR-RM/rl-baselines3-zoo at 22e3ff2, hyperparams/tqc.yml) ``parking-v0``,
+the zoo's closest goal-reaching task: a planar vehicle driven to a goal *pose* (position and
+heading, goal given as cos/sin of the heading as here) with HER. FetchReach-v1 (sac.yml, the
+zoo's only SAC + HER entry) reaches a 3-D point with no orientation and no obstacles in
+50-step episodes, which [64, 64] nets and gamma 0.95 suit; PandaReach-v1 is the same task.
+Taken from parking-v0: gamma 0.98, learning rate 1.5e-3, tau 0.005, batch 512, buffer 1e6
+(capped at ``--steps``: the same buffer, it never fills), nets [512, 512, 512] (its
+``her-defaults``), entropy ``auto``, one gradient step per env step. Changed: the algorithm is
+SAC (parking-v0's TQC is SAC with distributional critics, in sb3-contrib, not installed here);
+``goal_selection_strategy="future"`` (parking-v0 has ``episode``), ``n_sampled_goal=4``;
+``learning_starts`` = ``env.max_episode_steps`` (parking-v0 leaves SB3's 100, its episode
+length: HerReplayBuffer samples only after an episode has ended). No ``VecNormalize`` (parking-v0
+has none; the observation is already scaled). ``--net-arch`` / ``--batch-size`` override
+the zoo values (recorded in ``peer.json``); the zoo nets cost about 7 env steps/s on one
+thread of this machine, [256, 256] with batch 256 about 35-60.
+
+The run folder ``--out``: ``resolved_config.yaml`` (the episodes' config: ``omniexp.evaluate``
+rebuilds the test set from it, ``trainer.test_episodes`` episodes from ``trainer.test_seed``),
+``model.zip``, ``peer.json`` (algorithm, hyperparameters, their source), ``metrics.json``
+(``env_steps``, ``wall_time_s``, ``steps_per_s``, then the evaluation's ``test_*`` figures)
+and ``evaluation.json`` (``python -m omniexp.evaluate OUT``). Torch runs on one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException
+from omegaconf import DictConfig
+
+from omniexp.atomic import write_json
+from omniexp.build import make_goal_env
+from omniexp.config import error_line, register_resolvers, validate
+from omniexp.errors import USER_ERRORS, ConfigError
+from omniexp.paths import code_version, config_dir
+from omniexp.runfiles import write_resolved_config
+from omniexp.train.protocol import SUMMARY_KEYS
+
+ZOO = "DLR-RM/rl-baselines3-zoo@22e3ff2 hyperparams/tqc.yml parking-v0"
+#: parking-v0's values that SAC takes as they are.
+ZOO_PARKING: dict[str, Any] = {
+    "gamma": 0.98,
+    "learning_rate": 1.5e-3,
+    "tau": 0.005,
+    "batch_size": 512,
+    "buffer_size": 1_000_000,
+    "ent_coef": "auto",
+    "net_arch": [512, 512, 512],
+}
+HER = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
+
+
+def compose_config(seed: int, steps: int | None, overrides: list[str]) -> DictConfig:
+    """``experiment=any_pose`` with ``seed`` and the budget (``trainer.total_steps``)."""
+    register_resolvers()
+    budget = [] if steps is None else [f"trainer.total_steps={steps}"]
+    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+        cfg = compose(
+            config_name="config",
+            overrides=["experiment=any_pose", f"seed={seed}", *budget, *overrides],
+        )
+    validate(cfg)
+    return cfg
+
+
+def hyperparameters(cfg: DictConfig, net_arch: list[int] | None, batch: int | None) -> dict:
+    """SAC's arguments: parking-v0's, HER, ``learning_starts`` one episode."""
+    steps = int(cfg.trainer.total_steps)
+    return {
+        "gamma": ZOO_PARKING["gamma"],
+        "learning_rate": ZOO_PARKING["learning_rate"],
+        "tau": ZOO_PARKING["tau"],
+        "batch_size": batch or ZOO_PARKING["batch_size"],
+        "buffer_size": min(ZOO_PARKING["buffer_size"], steps),
+        "ent_coef": ZOO_PARKING["ent_coef"],
+        "learning_starts": int(cfg.env.max_episode_steps),
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "policy_kwargs": {"net_arch": net_arch or ZOO_PARKING["net_arch"]},
+        "replay_buffer_kwargs": dict(HER),
+    }
+
+
+def train_peer(cfg: DictConfig, out: Path, hp: dict[str, Any]) -> dict[str, Any]:
+    """Train SAC + HER for ``trainer.total_steps`` env steps; write the model, peer.json and
+    metrics.json into ``out``; return the metrics."""
+    import torch
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    torch.set_num_threads(1)
+    seed, steps = int(cfg.seed), int(cfg.trainer.total_steps)
+    env = make_goal_env(cfg)
+    record = {"algorithm": "SAC", "replay_buffer": "HerReplayBuffer", "hyperparameters": hp}
+    write_json(out / "peer.json", record | {"source": ZOO, "seed": seed, "code": code_version()})
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        **copy.deepcopy(hp),  # SB3 adds its defaults to policy_kwargs
+    )
+    started = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - started
+    model.save(out / "model.zip")
+    metrics = {
+        "env_steps": int(model.num_timesteps),
+        "wall_time_s": wall,
+        "steps_per_s": model.num_timesteps / wall if wall > 0 else float("nan"),
+        "seed": seed,
+    }
+    write_json(out / "metrics.json", metrics)
+    return metrics
+
+
+def _net_arch(text: str) -> list[int]:
+    try:
+        layers = [int(v) for v in text.split(",")]
+    except ValueError:
+        layers = []
+    if not layers or min(layers) < 1:
+        raise argparse.ArgumentTypeError(f"need widths like 256,256, got {text!r}")
+    return layers
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python benchmarks/peer_sb3.py",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--steps", type=int, help="env steps (default: any_pose's budget)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True, help="the run folder to write")
+    parser.add_argument("--net-arch", type=_net_arch, help="e.g. 256,256 (zoo: 512,512,512)")
+    parser.add_argument("--batch-size", type=int, help="(zoo: 512)")
+    parser.add_argument("--overwrite", action="store_true", help="replace a peer in --out")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of the episodes' config")
+    args = parser.parse_args(argv)
+    try:
+        if args.steps is not None and args.steps < 1:
+            raise ConfigError(f"--steps: must be >= 1, got {args.steps}")
+        if args.batch_size is not None and args.batch_size < 1:
+            raise ConfigError(f"--batch-size: must be >= 1, got {args.batch_size}")
+        if (args.out / "model.zip").exists():
+            if not args.overwrite:
+                raise ConfigError(f"--out: {args.out} holds a peer; pass --overwrite")
+            shutil.rmtree(args.out)
+        cfg = compose_config(args.seed, args.steps, args.overrides)
+        hp = hyperparameters(cfg, args.net_arch, args.batch_size)
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_resolved_config(args.out, cfg)
+    except (*USER_ERRORS, HydraException, OSError, ValueError) as exc:  # one line
+        print(f"error: {error_line(exc)}", file=sys.stderr)
+        return 2
+    print(f"peer: SAC + HER, {cfg.trainer.total_steps} env steps, seed {cfg.seed} -> {args.out}")
+    metrics = train_peer(cfg, args.out, hp)
+    rate = f"{metrics['wall_time_s']:.1f} s ({metrics['steps_per_s']:.1f} steps/s)"
+    print(f"trained: {metrics['env_steps']} env steps in {rate}; evaluating")
+    from omniexp.evaluate import main as evaluate
+
+    started = time.perf_counter()
+    code = evaluate([str(args.out)])
+    if code != 0:
+        return code
+    summary = json.loads((args.out / "evaluation.json").read_text())["summary"]
+    metrics |= {f"test_{k}": summary[k] for k in SUMMARY_KEYS}
+    metrics["evaluation_wall_time_s"] = time.perf_counter() - started
+    write_json(args.out / "metrics.json", metrics)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,4 +1,4 @@
-"""nox sessions: tests, lint, typecheck, smoke, bench, reproduce.
+"""nox sessions: tests, lint, typecheck, smoke, bench, peer, reproduce.
 
 Every session installs the project into its own virtualenv with pinned torch (see
 pyproject.toml); ``nox -s tests`` is the test command CI runs.
@@ -67,6 +67,23 @@ def bench(session: nox.Session) -> None:
     install(session)
     session.run("python", "benchmarks/bench_env.py")
     session.run("python", "benchmarks/bench_train.py", *session.posargs)
+
+
+@nox.session(python=PYTHON)
+def peer(session: nox.Session) -> None:
+    """The SB3 peer of experiment=any_pose (benchmarks/peer_sb3.py): SAC + HER trained on the
+    same randomized task, then judged by ``python -m omniexp.evaluate`` on the same test set.
+
+    ``nox -s peer -- --steps 2000 --seed 0``; arguments go to the script (``--steps``
+    defaults to any_pose's budget, 500k: hours). The run folder is
+    multirun/peer/seed_<S>/ unless ``--out`` says.
+    """
+    install(session)
+    args = list(session.posargs)
+    if "--out" not in args:
+        seed = args[args.index("--seed") + 1] if "--seed" in args[:-1] else "0"
+        args += ["--out", f"multirun/peer/seed_{seed}"]
+    session.run("python", "benchmarks/peer_sb3.py", *args)
 
 
 #: The obstacle layouts (besides the paper's, layout 0) experiment=best and the floor run on.

@@ -34,7 +34,8 @@ e.g. ``pose_reached``, and ``env.max_episode_steps``), exactly as for omniexp's 
 the model is driven greedily (``predict(..., deterministic=True)``) on the goal env's dict
 observation of that env's state (:class:`~omniexp.env.goal_env.GoalObserver`, the sensing of
 ``state.n_obstacles`` / ``state.sensing_range``). The algorithm (SAC, TD3, ...) is read from
-the model file; models trained behind ``VecNormalize`` are not supported.
+the model file; models trained behind ``VecNormalize`` are not supported. SB3 unpickles
+parts of a model file when loading it: evaluate only models you trust.
 
 Per run it writes ``evaluation.json`` (``evaluation_reference.json`` for the controller, so
 the two never overwrite each other; or ``--out``, a file for one run or a folder for several):
@@ -125,6 +126,8 @@ def sb3_class(path: Path) -> Any:
     except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile) as exc:
         raise CheckpointError(f"{path}: not a Stable-Baselines3 model file ({exc})") from None
     package = module.rsplit(".", 1)[0]
+    if not package.startswith(("stable_baselines3.", "sb3_contrib.")):
+        raise CheckpointError(f"{path}: saved by {package}, not Stable-Baselines3")
     try:
         return getattr(importlib.import_module(package), package.rsplit(".", 1)[-1].upper())
     except (ImportError, AttributeError):

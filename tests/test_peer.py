@@ -227,3 +227,18 @@ def test_a_model_for_another_goal_env_is_a_one_line_error(
     assert evaluate.main([str(any_pose_yaml), "--sb3", str(tmp_path / "other.zip")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the model observes" in err[0] and "state.n_obstacles" in err[0]
+
+
+def test_a_file_that_is_not_an_sb3_model_is_a_one_line_error(
+    any_pose_yaml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import zipfile
+
+    junk, foreign = tmp_path / "junk.zip", tmp_path / "foreign.zip"
+    junk.write_text("not a zip")
+    with zipfile.ZipFile(foreign, "w") as archive:
+        archive.writestr("data", json.dumps({"policy_class": {"__module__": "os.path"}}))
+    for model, message in ((junk, "not a Stable-Baselines3 model file"), (foreign, "saved by os")):
+        assert evaluate.main([str(any_pose_yaml), "--sb3", str(model)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0]

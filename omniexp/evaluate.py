@@ -140,7 +140,11 @@ def load_sb3_policy(path: Path, env: OmniPoseEnv, observer: GoalObserver) -> Goa
     cls = sb3_class(path)
     # the replay buffer is not saved with the model: a one-row plain buffer instead of HER's
     # (which would need the training env)
-    none = {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
+    none: dict[str, Any] = {
+        "replay_buffer_class": None,
+        "replay_buffer_kwargs": {},
+        "buffer_size": 1,
+    }
     model = cls.load(path, device="cpu", custom_objects=none)
     space = getattr(model.observation_space, "spaces", {})
     want = {"observation": 4 + observer.n_sensed, "achieved_goal": 4, "desired_goal": 4}

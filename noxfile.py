@@ -1,4 +1,4 @@
-"""nox sessions: tests, lint, typecheck, smoke, bench, reproduce.
+"""nox sessions: tests, lint, typecheck, smoke, ray, bench, reproduce.
 
 Every session installs the project into its own virtualenv with pinned torch (see
 pyproject.toml); ``nox -s tests`` is the test command CI runs.
@@ -6,7 +6,9 @@ pyproject.toml); ``nox -s tests`` is the test command CI runs.
 
 from __future__ import annotations
 
+import json
 import shutil
+import tempfile
 from pathlib import Path
 
 import nox
@@ -59,6 +61,45 @@ def smoke(session: nox.Session) -> None:
     sweep = ["reward.k3=5,20", "seed=0,1", f"hydra.sweep.dir={out / 'sweep'}"]
     session.run(*run, "-m", *overrides, *sweep)
     session.run("python", "-m", "omniexp.report", str(out / "sweep"), "--out", str(out / "report"))
+
+
+def objectives(sweep: Path) -> dict[str, float]:
+    """Job folder (relative to ``sweep``) -> the objective its status.json recorded."""
+    return {
+        str(p.parent.relative_to(sweep)): json.loads(p.read_text())["objective"]
+        for p in sorted(sweep.rglob("status.json"))
+    }
+
+
+@nox.session(python=PYTHON)
+def ray(session: nox.Session) -> None:
+    """A 2-job smoke sweep on a local Ray cluster (``hydra/launcher=ray``, the ``[ray]``
+    extra) and the same sweep with the basic launcher: the objectives must be equal.
+
+    Outputs go to .nox/ray/tmp/ray/; extra arguments are overrides for both sweeps.
+    """
+    install(session, "ray")
+    out = Path(session.create_tmp()).resolve() / "ray"
+    shutil.rmtree(out, ignore_errors=True)
+    sweep = ["python", "-m", "omniexp.run", "-m", "experiment=smoke", "seed=0,1", *session.posargs]
+    session.run(*sweep, f"hydra.sweep.dir={out / 'basic'}")
+    # Ray refuses a temp dir inside a virtualenv (nox's TMPDIR is); its sockets need a short path
+    ray_tmp = tempfile.mkdtemp(prefix="omniexp-ray-")
+    try:
+        session.run(
+            *sweep,
+            "hydra/launcher=ray",
+            "+hydra.launcher.ray.init.include_dashboard=false",
+            f"hydra.sweep.dir={out / 'ray'}",
+            env={"RAY_TMPDIR": ray_tmp},
+        )
+    finally:
+        shutil.rmtree(ray_tmp, ignore_errors=True)
+    basic, on_ray = objectives(out / "basic"), objectives(out / "ray")
+    session.log(f"basic: {basic}")
+    session.log(f"ray:   {on_ray}")
+    if len(basic) != 2 or on_ray != basic:
+        session.error("the Ray sweep's objectives differ from the basic launcher's")
 
 
 @nox.session(python=PYTHON)

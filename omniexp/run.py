@@ -22,6 +22,7 @@ import signal
 import sys
 import time
 import traceback
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -259,9 +260,10 @@ def main() -> None:
     except Exception as exc:
         if full_error:
             raise
-        unwritable = unwritable_line(exc)  # e.g. Hydra's "Unable to configure handler 'file'"
-        if unwritable:
-            print(f"error: {unwritable}", file=sys.stderr)
+        # e.g. Hydra's "Unable to configure handler 'file'", or a plugin that is not installed
+        known = unwritable_line(exc) or missing_plugin(exc)
+        if known:
+            print(f"error: {known}", file=sys.stderr)
             sys.exit(2)
         print(f"error: {type(exc).__name__}: {exc}".splitlines()[0], file=sys.stderr)
         sys.exit(1)
@@ -270,6 +272,11 @@ def main() -> None:
 
 
 register_resolvers()
+# conf/hydra/launcher/ray.yaml has the name of hydra-ray-launcher's schema, which Hydra merges
+# it with (as intended: the file sets every key itself) and warns about at every composition
+warnings.filterwarnings(
+    "ignore", r"\s*'hydra/launcher/ray' is validated against ConfigStore schema", UserWarning
+)
 
 if __name__ == "__main__":
     main()

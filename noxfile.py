@@ -6,9 +6,15 @@ pyproject.toml); ``nox -s tests`` is the test command CI runs.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
+import socket
+import subprocess
 import tempfile
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import nox
@@ -71,12 +77,38 @@ def objectives(sweep: Path) -> dict[str, float]:
     }
 
 
+@contextlib.contextmanager
+def ray_head(session: nox.Session, env: dict[str, str]) -> Iterator[str]:
+    """A Ray cluster started as an operator would (``ray start --head``) on this machine;
+    yields its address and stops it (SIGTERM to ``ray start --block`` stops its processes)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    ray_bin, full_env = str(Path(session.bin) / "ray"), {**os.environ, **env}
+    args = ["start", "--head", "--block", f"--port={port}", "--node-ip-address=127.0.0.1"]
+    head = subprocess.Popen(
+        [ray_bin, *args, "--num-cpus=2", "--include-dashboard=false"], env=full_env
+    )
+    try:
+        deadline = time.monotonic() + 120
+        status = [ray_bin, "status", f"--address=127.0.0.1:{port}"]
+        while subprocess.call(status, env=full_env, stdout=subprocess.DEVNULL) != 0:
+            if head.poll() is not None or time.monotonic() > deadline:
+                session.error("ray start --head did not come up")
+            time.sleep(1)
+        yield f"127.0.0.1:{port}"
+    finally:
+        head.terminate()
+        head.wait(timeout=120)
+
+
 @nox.session(python=PYTHON)
 def ray(session: nox.Session) -> None:
-    """A 2-job smoke sweep on a local Ray cluster (``hydra/launcher=ray``, the ``[ray]``
-    extra) and the same sweep with the basic launcher: the objectives must be equal.
+    """A 2-job smoke sweep on Ray (``hydra/launcher=ray``, the ``[ray]`` extra): on the local
+    cluster the preset starts, and on a running cluster (``ray start --head``) through
+    ``hydra.launcher.ray.init.address``; both must give the basic launcher's objectives.
 
-    Outputs go to .nox/ray/tmp/ray/; extra arguments are overrides for both sweeps.
+    Outputs go to .nox/ray/tmp/ray/; extra arguments are overrides for all sweeps.
     """
     install(session, "ray")
     out = Path(session.create_tmp()).resolve() / "ray"
@@ -84,22 +116,27 @@ def ray(session: nox.Session) -> None:
     sweep = ["python", "-m", "omniexp.run", "-m", "experiment=smoke", "seed=0,1", *session.posargs]
     session.run(*sweep, f"hydra.sweep.dir={out / 'basic'}")
     # Ray refuses a temp dir inside a virtualenv (nox's TMPDIR is); its sockets need a short path
-    ray_tmp = tempfile.mkdtemp(prefix="omniexp-ray-")
+    env = {"RAY_TMPDIR": tempfile.mkdtemp(prefix="omniexp-ray-")}
+    on_ray = [*sweep, "hydra/launcher=ray"]
     try:
-        session.run(
-            *sweep,
-            "hydra/launcher=ray",
-            "+hydra.launcher.ray.init.include_dashboard=false",
-            f"hydra.sweep.dir={out / 'ray'}",
-            env={"RAY_TMPDIR": ray_tmp},
-        )
+        no_dashboard = "+hydra.launcher.ray.init.include_dashboard=false"
+        session.run(*on_ray, no_dashboard, f"hydra.sweep.dir={out / 'local'}", env=env)
+        with ray_head(session, env) as address:
+            session.run(
+                *on_ray,
+                f"hydra.launcher.ray.init.address={address}",
+                f"hydra.sweep.dir={out / 'cluster'}",
+                env=env,
+            )
     finally:
-        shutil.rmtree(ray_tmp, ignore_errors=True)
-    basic, on_ray = objectives(out / "basic"), objectives(out / "ray")
-    session.log(f"basic: {basic}")
-    session.log(f"ray:   {on_ray}")
-    if len(basic) != 2 or on_ray != basic:
-        session.error("the Ray sweep's objectives differ from the basic launcher's")
+        shutil.rmtree(env["RAY_TMPDIR"], ignore_errors=True)
+    basic = objectives(out / "basic")
+    session.log(f"basic:   {basic}")
+    for name in ("local", "cluster"):
+        found = objectives(out / name)
+        session.log(f"{name + ':':8s} {found}")
+        if len(basic) != 2 or found != basic:
+            session.error(f"the Ray sweep ({name}) objectives differ from the basic launcher's")
 
 
 @nox.session(python=PYTHON)

@@ -92,6 +92,8 @@ def test_launcher_presets_compose_on_the_plugins(launcher: str) -> None:
     assert target.startswith("hydra_plugins.hydra_")
     if launcher == "parallel":
         assert target.endswith("JoblibLauncher") and cfg.hydra.launcher.n_jobs == 2
+    elif launcher == "ray":
+        assert target.endswith("RayLauncher") and cfg.hydra.launcher.ray.remote.num_cpus == 1
     else:
         assert "submitit" in target and cfg.hydra.launcher.cpus_per_task == 1
     assert cfg.trainer.torch_threads == 1  # one torch thread per job: no oversubscription

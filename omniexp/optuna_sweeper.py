@@ -129,6 +129,11 @@ class SharedStudyImpl(OptunaSweeperImpl):
             self.sampler = PerWorkerSeedSampler(
                 lambda s: instantiate(sampler_cfg, seed=s), int(seed)
             )
+            log.info(
+                "%s seeded with sampler.seed=%d + this process's first trial number",
+                str(sampler_cfg._target_).rsplit(".", 1)[-1],
+                int(seed),
+            )
 
     def _configure_trials(
         self,

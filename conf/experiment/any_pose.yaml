@@ -5,7 +5,14 @@
 # training never draws (omniexp/env/tasks.py). The learner is experiment=best's (TD3, the
 # goal-relative state with obstacle sensing and fine goal features, log-progress shaping
 # ending on the pose within 0.01 m and 0.5 deg) with a replay buffer and batch sized for a
-# task that changes every episode, and an exploration floor.
+# task that changes every episode, and an exploration floor. On top of that, each measured
+# as a row of docs/results.md ("One policy for any pose"):
+#   a1  env.task.obstacle_curriculum_episodes=500: layouts grow from 0 to 4 obstacles
+#   a2  agent.her.goals=4: hindsight relabelling, the buffer holding the same 300k env
+#       steps of history (1.5M transitions)
+#   a3  state.fine_position_scale=0.05, state.fine_orientation_scale_deg=2: goal features
+#       fine enough for the last centimetres and degrees
+#   a4  trainer.final_policy=best: ship the policy of the best validation result
 #   python -m omniexp.run experiment=any_pose
 #   python -m omniexp.run -m experiment=any_pose seed=0,1,2,3,4
 defaults:
@@ -15,8 +22,8 @@ defaults:
   - override /termination: pose_reached
 state:
   normalize: true
-  fine_position_scale: 0.2
-  fine_orientation_scale_deg: 10
+  fine_position_scale: 0.05
+  fine_orientation_scale_deg: 2
 reward:
   k_logd: 2.0
   k_logtheta: 1.0
@@ -27,12 +34,15 @@ env:
     target: random
     layout: random
     min_target_distance: 1.0
+    obstacle_curriculum_episodes: 500
 agent:
   gamma: 0.99
   tau: 0.005
   actor_lr: 1.0e-3
   batch_size: 128
-  buffer_size: 300000
+  buffer_size: 1500000
+  her:
+    goals: 4
   noise:
     sigma0: 0.5
     decay: 0.995
@@ -43,4 +53,4 @@ trainer:
   checkpoint_interval: 50000
   eval_episodes: 20
   test_episodes: 200
-  final_policy: last
+  final_policy: best

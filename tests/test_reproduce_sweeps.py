@@ -48,3 +48,50 @@ def test_best_sweeps_run_experiment_best_on_the_documented_layouts() -> None:
     assert layouts == set(range(100, 120)) | set(range(126, 136))
     floor = {int(job[-1].split("=")[1]) for job in sweep_jobs(sweeps["floor"])}
     assert floor == layouts | {0}
+
+
+#: Keys added after a committed run started, at the value that leaves training unchanged.
+ADDED_OFF = {
+    "agent.her.goals": 0,
+    "agent.her.strategy": "future",
+    "agent.caps_temporal": 0.0,
+    "agent.caps_spatial": 0.0,
+    "agent.caps_sigma": 0.05,
+    "trainer.overwrite": False,
+    "env.task.obstacle_curriculum_episodes": 0,
+}
+#: Keys that change what a run prints or logs, not what it learns.
+COSMETIC = {"trainer.progress", "trainer.eval_images"}
+
+
+def _flat(node: dict, prefix: str = "") -> dict:
+    out: dict = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+@pytest.mark.parametrize(
+    ("recipe", "folder"),
+    [("ANY_POSE_A0", "a0_base"), ("ANY_POSE_A1", "a1_curriculum"), ("ANY_POSE_A2", "a2_her")],
+)
+def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:
+    """experiment=any_pose plus a row's overrides (noxfile) is the config the row's committed
+    run (results/any_pose) trained with, although the preset has moved on since."""
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose("config", overrides=["experiment=any_pose", *getattr(NOXFILE, recipe)])
+    now = _flat(OmegaConf.to_container(cfg, resolve=True))  # type: ignore[arg-type]
+    ran = OmegaConf.load(ROOT / "results" / "any_pose" / folder / "seed0" / "resolved_config.yaml")
+    then = _flat(OmegaConf.to_container(ran))  # type: ignore[arg-type]
+    for key in sorted(set(now) | set(then)):
+        if key in COSMETIC or key == "seed":
+            continue
+        if key not in then:
+            assert key in ADDED_OFF and now[key] == ADDED_OFF[key], key
+        else:
+            assert now.get(key) == then[key], key

@@ -1,0 +1,6 @@
+- experiment=any_pose
+- env.task.obstacle_curriculum_episodes=500
+- agent.her.goals=4
+- agent.buffer_size=1500000
+- trainer.progress=false
+- seed=1

@@ -1,0 +1,8 @@
+- experiment=any_pose
+- env=empty
+- env.task.layout=fixed
+- trainer.total_steps=60000
+- trainer.eval_interval=10000
+- agent.her.goals=0
+- trainer.progress=false
+- seed=0

@@ -1,0 +1,10 @@
+- experiment=any_pose
+- env=empty
+- env.task.layout=fixed
+- trainer.total_steps=60000
+- trainer.eval_interval=10000
+- agent.her.goals=4
+- state.fine_position_scale=0.05
+- state.fine_orientation_scale_deg=2
+- trainer.progress=false
+- seed=0

@@ -109,6 +109,7 @@ _BACKEND = _one_of("manual", "autograd")
 _DECAY_UNIT = _one_of("episode", "step")
 _OBJECTIVE = _one_of(*OBJECTIVES)
 _PART = _one_of("fixed", "random")
+_HER_STRATEGY = _one_of("future", "final")  # omniexp.train.hindsight.STRATEGIES
 
 #: Largest seed numpy's and torch's generators all accept (numpy's legacy seed is 32-bit).
 MAX_SEED = 2**32 - 1
@@ -159,6 +160,11 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("agent.policy_noise", _ge(0), ">= 0"),
     ("agent.noise_clip", _ge(0), ">= 0"),
     ("agent.policy_delay", _int_ge(1), "an integer >= 1"),
+    ("agent.caps_temporal", _ge(0), ">= 0 (0: off)"),
+    ("agent.caps_spatial", _ge(0), ">= 0 (0: off)"),
+    ("agent.caps_sigma", _ge(0), ">= 0"),
+    ("agent.her.goals", _int_ge(0), "an integer >= 0 (0: off)"),
+    ("agent.her.strategy", *_HER_STRATEGY),
     ("agent.noise.kind", *_NOISE_KIND),
     ("agent.noise.sigma0", _ge(0), ">= 0"),
     ("agent.noise.decay", _unit, "in (0, 1]"),

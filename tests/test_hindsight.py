@@ -141,3 +141,11 @@ def test_a_run_with_relabelling_resumes_bit_for_bit(
     # relabelling changed the run: the same run without it learns from other data
     plain = run_tiny(tmp_path / "plain", *ANY_POSE, "trainer.checkpoint_interval=50")
     assert json.dumps(plain, sort_keys=True) != json.dumps(want, sort_keys=True)
+
+
+def test_validate_knows_the_strategies_the_relabeller_has() -> None:
+    from omniexp.config import _HER_STRATEGY
+    from omniexp.train.hindsight import STRATEGIES
+
+    check, allowed = _HER_STRATEGY
+    assert all(check(s) for s in STRATEGIES) and allowed == "one of " + ", ".join(STRATEGIES)

@@ -247,10 +247,7 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
     for key, (value, low) in checks.items():
         if value < low:
             raise ConfigError(f"{key}: must be >= {low}, got {value}")
-    if settings.batch_size > int(a.buffer_size):
-        raise ConfigError(
-            f"agent.batch_size: {settings.batch_size} exceeds agent.buffer_size={a.buffer_size}"
-        )
+    # batch <= buffer: config.validate (the command line) and the Trainer (any caller)
     return settings
 
 

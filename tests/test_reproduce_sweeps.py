@@ -12,6 +12,7 @@ from conftest import CONF, ROOT, sweep_jobs
 from hydra import compose, initialize_config_dir
 
 from omniexp.config import validate
+from omniexp.runfiles import flatten_config
 
 
 def load_noxfile() -> ModuleType:
@@ -64,16 +65,6 @@ ADDED_OFF = {
 COSMETIC = {"trainer.progress", "trainer.eval_images"}
 
 
-def _flat(node: dict, prefix: str = "") -> dict:
-    out: dict = {}
-    for key, value in node.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 @pytest.mark.parametrize(
     ("recipe", "folder"),
     [("ANY_POSE_A0", "a0_base"), ("ANY_POSE_A1", "a1_curriculum"), ("ANY_POSE_A2", "a2_her")],
@@ -85,9 +76,9 @@ def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, fo
 
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose("config", overrides=["experiment=any_pose", *getattr(NOXFILE, recipe)])
-    now = _flat(OmegaConf.to_container(cfg, resolve=True))  # type: ignore[arg-type]
+    now = flatten_config(OmegaConf.to_container(cfg, resolve=True))
     ran = OmegaConf.load(ROOT / "results" / "any_pose" / folder / "seed0" / "resolved_config.yaml")
-    then = _flat(OmegaConf.to_container(ran))  # type: ignore[arg-type]
+    then = flatten_config(OmegaConf.to_container(ran))
     for key in sorted(set(now) | set(then)):
         if key in COSMETIC or key == "seed":
             continue

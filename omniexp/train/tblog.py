@@ -9,18 +9,17 @@ from typing import Any
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams
 
+from omniexp.runfiles import flatten_config
 
-def flatten(cfg: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Flatten a nested mapping to ``a.b.c`` keys; lists become strings."""
+
+def flatten(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """``runfiles.flatten_config`` with TensorBoard HParams values: numbers, bools and
+    strings as they are, None as "None", lists as their text."""
     out: dict[str, Any] = {}
-    for key, value in cfg.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            out.update(flatten(value, f"{name}."))
-        elif isinstance(value, bool | int | float | str) or value is None:
-            out[name] = "None" if value is None else value
-        else:
-            out[name] = str(value)
+    for key, value in flatten_config(dict(cfg)).items():
+        if isinstance(value, tuple):
+            value = str(list(value))
+        out[key] = "None" if value is None else value
     return out
 
 

@@ -402,3 +402,28 @@ def test_table6_per_family_when_other_overrides_vary(tmp_path: Path) -> None:
     assert list(tables) == ["", "reward.k3=20"]
     assert tables["reward.k3=20"]["Target value (°)"].tolist() == ["30", "60", "-"]
     assert tables[""]["Target value (°)"].tolist() == ["30", "60", "300", "-"]
+
+
+def test_same_overrides_with_different_resolved_configs_are_two_groups(tmp_path: Path) -> None:
+    """A preset that changed between two sweeps: the same command line, another config.
+    The groups are told apart by the config values that differ, not merged."""
+    for name, k6 in (("old", 3.0), ("new", 5.0)):
+        for seed in (0, 1):
+            cfg = config(seed)
+            cfg["reward"]["k6"] = k6
+            if name == "new":
+                cfg["trainer"]["added_later"] = 1  # a key the old runs lack: not compared
+            write_run(
+                tmp_path / name / f"seed={seed}",
+                [f"seed={seed}"],
+                cfg,
+                ok_status(1.0),
+                metrics(seed, 1.0 if name == "old" else 0.5, True),
+            )
+    runs = load_runs([tmp_path])
+    assert runs.groupby("group", observed=True).size().to_dict() == {
+        "reward.k6=3.0": 2,
+        "reward.k6=5.0": 2,
+    }
+    same = load_runs([tmp_path / "old"])
+    assert list(same["group"].cat.categories) == ["all"]

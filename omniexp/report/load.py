@@ -304,13 +304,16 @@ def add_groups(runs: pd.DataFrame, ignore: Iterable[str] = ()) -> pd.DataFrame:
     """Add ``ov.*``, ``group_key`` and ``group`` columns from each run's overrides.
 
     ``group`` shows only the overrides that differ between groups (in command-line order);
-    ``all`` when every run shares the same overrides.
+    ``all`` when every run shares the same overrides. Runs with the same overrides whose
+    resolved configs differ (a preset changed between them) are told apart by the config
+    values that differ (:func:`_split_by_config`).
     """
     ignore = tuple(ignore)
     parsed: list[dict[str, str]] = []
     for overrides, exclude in zip(runs["overrides"], runs["_exclude"], strict=True):
         keep = [o for o in overrides if not is_ignored(override_key(o), (*ignore, *exclude))]
         parsed.append({override_key(o): override_value(o) for o in keep})
+    _split_by_config(runs, parsed, ignore)
     # A damaged run's overrides are unknown: they neither vary nor are common.
     sound = [p for p, s in zip(parsed, runs["status"], strict=True) if s != "damaged"] or [{}]
     order = list(dict.fromkeys(k for p in sound for k in p))
@@ -334,6 +337,32 @@ def add_groups(runs: pd.DataFrame, ignore: Iterable[str] = ()) -> pd.DataFrame:
     runs.attrs["varying"] = varying
     runs.attrs["common"] = [f"{k}={sound[0][k]}" for k in order if k not in varying]
     return runs.drop(columns="_exclude")
+
+
+def _missing(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
+
+
+def _split_by_config(runs: pd.DataFrame, parsed: list[dict[str, str]], ignore: tuple) -> None:
+    """Runs with the same overrides but different resolved configs (a preset changed between
+    them) are not one group: add to each such run's ``parsed`` overrides the config leaves
+    that differ among them (leaves some of them lack are not compared: keys added later)."""
+    same: dict[tuple, list[int]] = {}
+    for i, (p, state) in enumerate(zip(parsed, runs["status"], strict=True)):
+        if state != "damaged":
+            same.setdefault(tuple(sorted(p.items())), []).append(i)
+    columns = [c for c in runs.columns if c.startswith("cfg.")]
+    for rows in same.values():
+        if len(rows) < 2:
+            continue
+        for column in columns:
+            key = column.removeprefix("cfg.")
+            values = [runs[column].iloc[i] for i in rows]
+            if is_ignored(key, ignore) or any(_missing(v) for v in values):
+                continue
+            if len({repr(v) for v in values}) > 1:
+                for i, value in zip(rows, values, strict=True):
+                    parsed[i][key] = str(list(value)) if isinstance(value, tuple) else str(value)
 
 
 def load_runs(paths: Sequence[str | Path], ignore: Iterable[str] = ()) -> pd.DataFrame:

@@ -1,0 +1,3 @@
+- experiment=any_pose
+- trainer.progress=false
+- seed=2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -60,6 +61,36 @@ def compose_cfg() -> Callable[..., DictConfig]:
             return compose(config_name="config", overrides=list(overrides))
 
     return _compose
+
+
+def main_error_lines(
+    argv: list[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> list[str]:
+    """``omniexp.run.main()`` in this process with ``argv`` from ``tmp_path``; asserts it
+    exits with 2 and returns its stderr lines."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from omniexp import run
+
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "0")
+    monkeypatch.setattr(sys, "argv", ["omniexp-run", *argv])
+    monkeypatch.chdir(tmp_path)
+    # Hydra points the root logger at this test's captured stderr; later tests must not
+    # write to it once it is closed ("--- Logging error ---" in their stderr)
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    try:
+        with pytest.raises(SystemExit) as exited:
+            run.main()
+    finally:
+        GlobalHydra.instance().clear()
+        root.handlers[:] = handlers
+        root.setLevel(level)
+    assert exited.value.code == 2
+    return capsys.readouterr().err.strip().splitlines()
 
 
 def run_cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_trainer import compose_tiny, run_tiny
+from test_trainer import compose_tiny, run_killed_and_resumed, run_tiny
 
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.build import ConfigError, make_env, make_trainer
@@ -108,38 +108,21 @@ def test_impossible_relabelling_settings_name_the_key(
     assert "\n" not in str(err.value)
 
 
-class _Killed(Exception):
-    pass
-
-
 def test_a_run_with_relabelling_resumes_bit_for_bit(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from omniexp.train.trainer import Trainer
-
     overrides = [*ANY_POSE, "agent.her.goals=3", "trainer.checkpoint_interval=50"]
-    want = run_tiny(tmp_path / "whole", *overrides)
-    save = Trainer.save
 
-    def save_then_die(self: Trainer, logger: Any = None) -> None:
-        save(self, logger)
-        if self.step == 250:  # mid-episode: the episode's steps are in the checkpoint
-            assert self.hindsight.actions
-            raise _Killed
+    def mid_episode(trainer: Any) -> None:  # the episode's steps are in the checkpoint
+        assert trainer.hindsight.actions
 
-    monkeypatch.setattr(Trainer, "save", save_then_die)
-    with pytest.raises(_Killed):
-        run_tiny(tmp_path / "cut", *overrides)
-    monkeypatch.setattr(Trainer, "save", save)
-    got = run_tiny(tmp_path / "cut", *overrides, "trainer.resume=true")
-    unstable = {"wall_time_s", "steps_per_second", "resumed", "code_version"}
-    assert {k: v for k, v in got.items() if k not in unstable} == {
-        k: v for k, v in want.items() if k not in unstable
-    }
+    got, want = run_killed_and_resumed(tmp_path, monkeypatch, overrides, 250, mid_episode)
+    assert got == want
     for name in ("evaluations.jsonl", "test_episodes.jsonl"):
         assert (tmp_path / "cut" / name).read_text() == (tmp_path / "whole" / name).read_text()
     # relabelling changed the run: the same run without it learns from other data
     plain = run_tiny(tmp_path / "plain", *ANY_POSE, "trainer.checkpoint_interval=50")
+    plain = {k: v for k, v in plain.items() if k in want}
     assert json.dumps(plain, sort_keys=True) != json.dumps(want, sort_keys=True)
 
 

@@ -5,15 +5,12 @@ needs cloudpickle<3)."""
 from __future__ import annotations
 
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
-from conftest import CONF
+from conftest import CONF, main_error_lines
 from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 
-from omniexp import run
 from omniexp.config import register_resolvers
 
 
@@ -38,16 +35,7 @@ def test_ray_preset_is_a_local_cluster_with_one_cpu_per_job() -> None:
 def test_ray_preset_without_the_plugin_says_what_to_install(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setenv("HYDRA_FULL_ERROR", "0")
-    monkeypatch.setattr(sys, "argv", ["omniexp-run", "-m", "hydra/launcher=ray", "seed=0,1"])
-    monkeypatch.chdir(tmp_path)
-    try:
-        with pytest.raises(SystemExit) as exited:
-            run.main()
-    finally:
-        GlobalHydra.instance().clear()
-    assert exited.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = main_error_lines(["-m", "hydra/launcher=ray", "seed=0,1"], tmp_path, monkeypatch, capsys)
     assert err == [
         "error: hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher: not found; it comes "
         'with the Hydra plugin hydra-ray-launcher — pip install "omniexp[ray]"'

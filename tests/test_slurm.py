@@ -33,7 +33,11 @@ def test_slurm_preset_submits_an_array_whose_jobs_run_and_write_metrics(
         cwd=tmp_path,
         timeout=240,
     )
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    if proc.returncode != 0:  # what the jobs said, for a failure that only shows under load
+        logs = sorted((sweep / ".submitit").rglob("*_log.*")) if sweep.exists() else []
+        states = {p.stem: p.read_text() for p in state.glob("*.state")}
+        tails = "".join(f"\n--- {p.name}: {p.read_text()[-1500:]}" for p in logs)
+        pytest.fail(f"{proc.stderr[-2000:]}\nstates: {states}{tails}")
 
     # one sbatch call: an array of the two jobs with the preset's resources
     (submitted,) = [json.loads(p.read_text()) for p in state.glob("*.json")]

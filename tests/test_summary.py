@@ -8,17 +8,14 @@ import itertools
 import json
 import os
 import re
-import sys
 from pathlib import Path
 
 import pytest
-from conftest import TINY, run_cli
+from conftest import TINY, main_error_lines, run_cli
 from hydra.core.config_store import ConfigStore
-from hydra.core.global_hydra import GlobalHydra
 from hydra.core.plugins import Plugins
 from hydra.plugins.launcher import Launcher
 
-from omniexp import run
 from omniexp.summary import count_jobs, job_stamps, outcome, result_line, sweep_lines
 
 METRICS = {
@@ -180,16 +177,7 @@ def test_launcher_preset_without_its_plugin_says_what_to_install(
     Plugins.instance().discover(Launcher)  # the plugins have registered their configs
     group, name = removed.split("/")
     monkeypatch.delitem(ConfigStore.instance().repo["hydra"][group], name)
-    monkeypatch.setenv("HYDRA_FULL_ERROR", "0")
-    monkeypatch.setattr(sys, "argv", ["omniexp-run", "-m", override, "seed=0,1"])
-    monkeypatch.chdir(tmp_path)
-    try:
-        with pytest.raises(SystemExit) as exited:
-            run.main()
-    finally:
-        GlobalHydra.instance().clear()
-    assert exited.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = main_error_lines(["-m", override, "seed=0,1"], tmp_path, monkeypatch, capsys)
     assert err == [
         f"error: hydra/{removed.removesuffix('.yaml')}: not found; it comes with the Hydra "
         f'plugin {package} — pip install "omniexp[launchers]"'

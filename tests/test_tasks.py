@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_trainer import compose_tiny, run_tiny
+from test_trainer import compose_tiny, run_killed_and_resumed
 
 from omniexp.build import ConfigError, make_env, make_trainer
 from omniexp.env.tasks import LAYOUT_SEEDS, episode_set
@@ -95,33 +95,13 @@ def test_impossible_task_settings_are_one_line_config_errors(
     assert "\n" not in str(info.value)
 
 
-class _Killed(Exception):
-    pass
-
-
 def test_randomized_tasks_resume_bit_for_bit(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from omniexp.train.trainer import Trainer
-
     overrides = [*RANDOM, "trainer.checkpoint_interval=50", "trainer.test_episodes=20"]
-    want = run_tiny(tmp_path / "whole", *overrides)
-    save = Trainer.save
-
-    def save_then_die(self: Trainer, logger: Any = None) -> None:
-        save(self, logger)
-        if self.step == 250:  # mid-episode (100-step episodes end earlier or at 100, 200, ...)
-            raise _Killed
-
-    monkeypatch.setattr(Trainer, "save", save_then_die)
-    with pytest.raises(_Killed):
-        run_tiny(tmp_path / "cut", *overrides)
-    monkeypatch.setattr(Trainer, "save", save)
-    got = run_tiny(tmp_path / "cut", *overrides, "trainer.resume=true")
-    unstable = {"wall_time_s", "steps_per_second", "resumed", "code_version"}
-    assert {k: v for k, v in got.items() if k not in unstable} == {
-        k: v for k, v in want.items() if k not in unstable
-    }
+    # step 250: mid-episode (100-step episodes end earlier or at 100, 200, ...)
+    got, want = run_killed_and_resumed(tmp_path, monkeypatch, overrides, 250)
+    assert got == want
     for name in ("evaluations.jsonl", "test_episodes.jsonl"):
         assert (tmp_path / "cut" / name).read_text() == (tmp_path / "whole" / name).read_text()
     rows = [

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,44 @@ def run_tiny(run_dir: Path, *overrides: str) -> dict[str, Any]:
     """``omniexp.run.train`` in this process, into ``run_dir`` (Hydra would create it)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     return train(compose_tiny(*overrides), run_dir)
+
+
+class Killed(Exception):
+    """Raised by :func:`run_killed_and_resumed` right after a checkpoint."""
+
+
+def run_killed_and_resumed(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    overrides: list[str],
+    kill_step: int,
+    at_kill: Callable[[Any], None] | None = None,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A tiny run into ``whole``; the same run into ``cut``, killed right after its
+    checkpoint at ``kill_step`` (``at_kill(trainer)`` checks its state there) and resumed.
+    Returns both metrics without the keys that measure the machine; the caller compares."""
+    from omniexp.train.trainer import Trainer
+
+    want = run_tiny(tmp_path / "whole", *overrides)
+    save = Trainer.save
+
+    def save_then_die(self: Trainer, logger: Any = None) -> None:
+        save(self, logger)
+        if self.step == kill_step:
+            if at_kill is not None:
+                at_kill(self)
+            raise Killed
+
+    monkeypatch.setattr(Trainer, "save", save_then_die)
+    with pytest.raises(Killed):
+        run_tiny(tmp_path / "cut", *overrides)
+    monkeypatch.setattr(Trainer, "save", save)
+    got = run_tiny(tmp_path / "cut", *overrides, "trainer.resume=true")
+    unstable = {*UNSTABLE, "resumed"}
+    return (
+        {k: v for k, v in got.items() if k not in unstable},
+        {k: v for k, v in want.items() if k not in unstable},
+    )
 
 
 def events(run_dir: Path) -> EventAccumulator:

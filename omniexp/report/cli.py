@@ -1,10 +1,13 @@
-"""``python -m omniexp.report SWEEP_DIR... [--out DIR] [--format markdown|paper|ablation] ...``.
+"""``python -m omniexp.report SWEEP_DIR... [--out DIR] [--format markdown|paper|ablation] ...``,
+or ``python -m omniexp.report --index FILE [--where EXPR] ...`` (runs from a run index).
 
 Writes into ``--out`` (default ``<first sweep dir>/report/``): ``runs.csv`` (one row per run),
 ``summary.csv`` / ``summary.md`` (per configuration and metric: n, mean, std, IQM, 95% CIs),
 ``learning_curves.png``, ``bars_<metric>.png``, ``trajectories_<nn>_<group>.png`` and, with
 ``--format paper``, ``paper.md`` plus ``table5.csv`` / ``table6*.csv``; with ``--format ablation``,
-``ablation.md`` / ``ablation.csv`` (one row per step of ``conf/ablation/``).
+``ablation.md`` / ``ablation.csv`` (one row per step of ``conf/ablation/``). From an index
+(``--out`` default ``<index folder>/report``) the learning curves and trajectories are skipped:
+the index holds no curves or paths.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import pandas as pd
 
 from omniexp.report import plots
 from omniexp.report.ablation import ablation_markdown, ablation_table
+from omniexp.report.index import load_index
 from omniexp.report.load import OBJECT_COLUMNS, ReportError, expand_paths, load_runs, slug
 from omniexp.report.stats import summarize
 from omniexp.report.tables import paper_markdown, problems_markdown, summary_markdown
@@ -46,7 +50,15 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         prog="python -m omniexp.report",
         description="Aggregate run folders (sweep jobs) across seeds: tables and plots.",
     )
-    parser.add_argument("paths", nargs="+", help="sweep dirs, run dirs or glob patterns")
+    parser.add_argument("paths", nargs="*", help="sweep dirs, run dirs or glob patterns")
+    parser.add_argument(
+        "--index", type=Path, help="read the runs from this run index (python -m omniexp.index)"
+    )
+    parser.add_argument(
+        "--where",
+        help="with --index: the runs to report, a pandas DataFrame.query expression over the "
+        'index columns, names with dots in backticks: "`cfg.reward.k3` > 10"',
+    )
     parser.add_argument("--out", type=Path, help="output dir (default: <first path>/report)")
     parser.add_argument("--format", choices=["markdown", "paper", "ablation"], default="markdown")
     parser.add_argument(
@@ -58,6 +70,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples")
     parser.add_argument("--no-plots", action="store_true", help="tables only")
     args = parser.parse_args(argv)
+    if bool(args.paths) == bool(args.index):
+        parser.error(
+            "give sweep dirs or --index FILE, not both"
+            if args.paths
+            else "give sweep dirs or --index FILE"
+        )
+    if args.where is not None and args.index is None:
+        parser.error("--where: only with --index FILE")
     if args.resamples < 100:
         parser.error(f"--resamples: must be >= 100, got {args.resamples}")
     return args
@@ -123,36 +143,48 @@ def write_plots(
 
 def report(args: argparse.Namespace) -> str:
     """Load, aggregate, write the files; returns the text to print."""
-    runs = load_runs(args.paths, args.ignore)
+    if args.index is not None:
+        runs = load_index(args.index, args.where, args.ignore)
+        sources = [str(args.index)] + ([f"--where {args.where!r}"] if args.where else [])
+        default_out = args.index.parent / "report"
+    else:
+        runs = load_runs(args.paths, args.ignore)
+        sources = list(args.paths)
+        default_out = expand_paths(args.paths)[0] / "report"
     metrics = choose_metrics(runs, args.metrics)
     ablation = ablation_table(runs, args.resamples) if args.format == "ablation" else None
     summary = summarize(runs, metrics, n_resamples=args.resamples)
-    out = args.out or expand_paths(args.paths)[0] / "report"
+    out = args.out or default_out
     out.mkdir(parents=True, exist_ok=True)
     runs_table(runs).to_csv(out / "runs.csv", index=False)
     summary.to_csv(out / "summary.csv", index=False)
     body = summary_markdown(summary) if len(summary) else "No successful runs to aggregate."
     problems = problems_markdown(runs)
-    text = f"{header(runs, args.paths, args.resamples)}\n\n{body}\n\n{problems}\n"
+    text = f"{header(runs, sources, args.resamples)}\n\n{body}\n\n{problems}\n"
     (out / "summary.md").write_text(text)
     written = [out / "runs.csv", out / "summary.csv", out / "summary.md"]
     if args.format == "paper":
         paper, frames = paper_markdown(runs)
-        text = f"{header(runs, args.paths, args.resamples)}\n\n{paper}\n\n{problems}\n"
+        text = f"{header(runs, sources, args.resamples)}\n\n{paper}\n\n{problems}\n"
         (out / "paper.md").write_text(text)
         written.append(out / "paper.md")
         for stem, frame in frames.items():
             frame.to_csv(out / f"{stem}.csv", index=False)
             written.append(out / f"{stem}.csv")
     if ablation is not None:
-        text = f"{header(runs, args.paths, args.resamples)}\n\n{ablation_markdown(ablation)}\n\n"
+        text = f"{header(runs, sources, args.resamples)}\n\n{ablation_markdown(ablation)}\n\n"
         text += f"{problems}\n"
         (out / "ablation.md").write_text(text)
         ablation.to_csv(out / "ablation.csv", index=False)
         written += [out / "ablation.md", out / "ablation.csv"]
+    note = ""
     if not args.no_plots and len(summary):
         written += write_plots(runs, summary, out, metrics)
-    return text + f"\nwrote {len(written)} files to {out}: {', '.join(p.name for p in written)}"
+        if args.index is not None:
+            note = "\nlearning curves and trajectories skipped: the index holds no curves or paths"
+    return (
+        text + note + f"\nwrote {len(written)} files to {out}: {', '.join(p.name for p in written)}"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -186,7 +186,10 @@ def select(frame: pd.DataFrame, where: str) -> pd.DataFrame:
     try:
         return frame.query(where)
     except pd.errors.UndefinedVariableError as exc:
-        raise ReportError(f"--where: {exc} (no such column in the index)") from exc
+        name = re.search(r"name '([^']+)'", str(exc))
+        raise ReportError(
+            f"--where: no column {repr(name[1]) if name else where} in the index"
+        ) from exc
     except Exception as exc:
         text = str(exc).strip().splitlines()
         raise ReportError(f"--where: {type(exc).__name__}: {text[0] if text else where}") from exc

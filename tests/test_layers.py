@@ -43,6 +43,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "omniexp.robustness",
             "omniexp.inspect_run",
             "omniexp.report",
+            "omniexp.index",
             "omniexp.summary",
             "omniexp.hints",
         ),

@@ -8,7 +8,8 @@ layout or final path. Lists (``overrides``, list-valued ``cfg.*``) are stored as
 booleans as 0/1; table ``columns`` records which columns hold which, so that
 :func:`read_index` gives them back as tuples and booleans.
 
-Re-indexing a run replaces its row; a key no run had before becomes a new column
+``run`` is the folder relative to the folder it was indexed from, with that folder's name
+first. Re-indexing a run replaces its row; a key no run had before becomes a new column
 (``ALTER TABLE``), older rows hold NULL there.
 """
 
@@ -111,7 +112,10 @@ def index_runs(paths: Sequence[str | Path], db: Path = DEFAULT_INDEX) -> list[st
             )
         runs += [(run_dir, root) for run_dir in found]
     now = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    rows = {str(d): index_row(d, r, now) for d, r in runs}  # a run under two roots: once
+    rows: dict[str, dict[str, Any]] = {}
+    for run_dir, root in runs:  # a run under two of the folders: labelled by the first
+        if str(run_dir) not in rows:
+            rows[str(run_dir)] = index_row(run_dir, root, now)
     conn = _connect(db)
     try:
         with conn:

@@ -181,3 +181,14 @@ def test_a_missing_folder_among_good_ones_writes_nothing(tmp_path: Path) -> None
     before = rows(db)
     assert index_main([str(sweep(tmp_path, "b")), str(tmp_path / "gone"), "--db", str(db)]) == 2
     assert rows(db) == before
+
+
+def test_the_index_reports_what_the_folders_report(tmp_path: Path) -> None:
+    a, b = sweep(tmp_path, "a"), sweep(tmp_path, "b")
+    db = tmp_path / "index.sqlite"
+    assert index_main([str(a), str(b), "--db", str(db)]) == 0
+    common = ["--no-plots", "--resamples", "200", "--out"]
+    assert report_main([str(a), str(b), *common, str(tmp_path / "folders")]) == 0
+    assert report_main(["--index", str(db), *common, str(tmp_path / "index")]) == 0
+    folders = (tmp_path / "folders" / "summary.csv").read_text()
+    assert (tmp_path / "index" / "summary.csv").read_text() == folders

@@ -173,9 +173,7 @@ def read_index(db: Path) -> pd.DataFrame:
         raise ReportError(f"{db}: not a run index ({str(exc).splitlines()[0]})") from exc
     finally:
         conn.close()
-    for column in frame.columns:
-        frame[column] = _decode(frame[column], kinds.get(column))
-    return frame
+    return pd.DataFrame({c: _decode(frame[c], kinds.get(c)) for c in frame.columns})
 
 
 BACKTICKED = re.compile(r"`([^`]+)`")
@@ -214,11 +212,10 @@ def load_index(db: Path, where: str | None = None, ignore: Iterable[str] = ()) -
         raise ReportError(f"{db}: no run matches --where {where!r}" if where else f"{db}: empty")
     runs = runs.reset_index(drop=True)
     runs["overrides"] = [tuple(o) if isinstance(o, tuple | list) else () for o in runs["overrides"]]
-    runs["_exclude"] = [
-        tuple(e) if isinstance(e, tuple | list) else () for e in runs.pop("exclude_keys")
-    ]
-    for column in (*OBJECT_COLUMNS, "curve_source"):
-        if column not in runs:
-            runs[column] = None
+    extra: dict[str, list[Any]] = {
+        "_exclude": [tuple(e) if isinstance(e, tuple | list) else () for e in runs["exclude_keys"]]
+    }
+    extra |= {c: [None] * len(runs) for c in (*OBJECT_COLUMNS, "curve_source") if c not in runs}
+    runs = pd.concat([runs.drop(columns="exclude_keys"), pd.DataFrame(extra)], axis=1)
     runs = add_groups(runs, ignore)
     return runs.sort_values(["group", "seed"], kind="stable", ignore_index=True)

@@ -51,7 +51,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -65,6 +65,9 @@ from omniexp.env.tasks import TaskError, episode_set
 from omniexp.errors import CheckpointError
 from omniexp.runfiles import config_file
 from omniexp.train.protocol import Tolerance, run_set
+
+if TYPE_CHECKING:
+    import torch
 
 POLICIES = ("best", "last")
 #: The SB3 model of a peer folder (``benchmarks/peer_sb3.py``).
@@ -84,6 +87,16 @@ def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, whic
     """The run's actor as obs (obs_dim,) -> action (act_dim,) in [-1, 1]; ``best`` needs a
     ``trainer.final_policy=best`` checkpoint."""
     from omniexp.agents.networks import actor_policy
+
+    return actor_policy(load_actor(run_dir, cfg, obs_dim, act_dim, which))
+
+
+def load_actor(
+    run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str
+) -> torch.nn.Module:
+    """The run's actor network (a ``torch.nn.Module``: obs (B, obs_dim) -> action
+    (B, act_dim) in [-1, 1]) from ``checkpoints/last.pt``: the last policy, or for ``best``
+    the checkpoint's best actor (a ``trainer.final_policy=best`` run)."""
     from omniexp.build import make_agent
     from omniexp.train.checkpoint import load_checkpoint
 
@@ -99,7 +112,7 @@ def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, whic
                 "(the run used trainer.final_policy=last; pass --policy last)"
             )
         actor.load_state_dict(best["actor"])
-    return actor_policy(actor)
+    return actor
 
 
 class GoalPolicy:

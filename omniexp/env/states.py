@@ -78,6 +78,25 @@ class StateDefinition:
         self._set_affine()
         return spaces.Box(self._low, self._high, dtype=np.float32)
 
+    def raw(self, pose: Sequence[float], target: Sequence[float]) -> np.ndarray:
+        """The un-normalised state vector, float64 (dim,), in world units (entries as
+        ``names``) of a pose and target (x [m], y [m], theta [rad]) each, before the affine
+        map and clip of :meth:`affine`."""
+        x, y, theta = (float(v) for v in pose)
+        tx, ty, ttheta = (float(v) for v in target)
+        return np.array(self._raw(x, y, theta, (tx, ty, ttheta)), dtype=float)
+
+    def affine(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(offset, scale, low, high), float64 (dim,) each, of the bound definition: the
+        observation is ``float32(clip((raw - offset) / scale, low, high))`` of :meth:`raw`
+        (offset 0, scale 1 and the raw bounds without ``normalize``)."""
+        return (
+            self._offset.astype(float),
+            self._scale.astype(float),
+            self._low.astype(float),
+            self._high.astype(float),
+        )
+
     def observe(self, pose: Sequence[float], target: Sequence[float]) -> np.ndarray:
         """Observation, float32 of shape (dim,), of a pose and target (x, y, theta) each."""
         x, y, theta = (float(v) for v in pose)

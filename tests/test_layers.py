@@ -45,6 +45,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "omniexp.report",
             "omniexp.summary",
             "omniexp.hints",
+            "omniexp.export",
         ),
     ),
 )

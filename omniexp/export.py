@@ -243,7 +243,9 @@ def export_policy(run_dir: Path, which: str | None, fmt: str, out: Path | None) 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
     if fmt == "torchscript":
-        torch.jit.script(module).save(str(tmp))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # torch >= 2.10 deprecates jit
+            torch.jit.script(module).save(str(tmp))
     else:
         try:
             import onnx  # noqa: F401  (the exporter needs it)

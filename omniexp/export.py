@@ -35,6 +35,7 @@ from typing import Any, cast
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from torch import Tensor
 
 from omniexp.build import make_env
 from omniexp.config import register_resolvers
@@ -59,10 +60,11 @@ class ExportedPolicy(torch.nn.Module):
         offset, scale, low, high = (
             torch.as_tensor(a, dtype=torch.float64) for a in state_def.affine()
         )
-        self.register_buffer("offset", offset)
-        self.register_buffer("scale", scale)
-        self.register_buffer("low", low)
-        self.register_buffer("high", high)
+        # (dim,) float64 each; plain attributes (constants of the exported graph)
+        self.offset: Tensor = offset
+        self.scale: Tensor = scale
+        self.low: Tensor = low
+        self.high: Tensor = high
         self.actor = actor
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:

@@ -46,6 +46,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "omniexp.index",
             "omniexp.summary",
             "omniexp.hints",
+            "omniexp.export",
         ),
     ),
 )

@@ -265,10 +265,23 @@ def main() -> None:
         if known:
             print(f"error: {known}", file=sys.stderr)
             sys.exit(2)
-        print(f"error: {type(exc).__name__}: {exc}".splitlines()[0], file=sys.stderr)
+        print(f"error: {unexpected_line(exc)}", file=sys.stderr)
         sys.exit(1)
     finally:
         finish_sweep()  # a sweep with a failed job ends without Hydra's on_multirun_end
+
+
+def unexpected_line(exc: BaseException) -> str:
+    """One line for an error that is no user error: the exception, its message (or that it
+    has none), where it was raised and how to see the whole traceback."""
+    message = (str(exc).strip().splitlines() or ["(no message)"])[0]
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = (
+        f" at {Path(frames[-1].filename).name}:{frames[-1].lineno} in {frames[-1].name}"
+        if frames
+        else ""
+    )
+    return f"{type(exc).__name__}: {message}{where} (set HYDRA_FULL_ERROR=1 for the full traceback)"
 
 
 register_resolvers()

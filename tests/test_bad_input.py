@@ -68,3 +68,17 @@ def test_hydra_full_error_still_gives_the_traceback(tmp_path: Path) -> None:
     )
     assert proc.returncode == 1
     assert "Traceback (most recent call last)" in proc.stderr
+
+
+def test_an_unexpected_error_says_what_and_where_in_one_line() -> None:
+    from omniexp.run import unexpected_line
+
+    def check() -> None:
+        raise AssertionError  # what optuna's storage check raised: no message
+
+    try:
+        check()
+    except AssertionError as exc:
+        line = unexpected_line(exc)
+    assert line.startswith("AssertionError: (no message) at test_bad_input.py:")
+    assert " in check " in line and "HYDRA_FULL_ERROR=1" in line and "\n" not in line

@@ -3,8 +3,9 @@ machine, for running a real submission (submitit, ``hydra/launcher=slurm``) with
 
 ``install(bin_dir, state_dir)`` writes the commands into ``bin_dir`` (put it first on PATH).
 ``sbatch SCRIPT`` reads the script's ``#SBATCH`` lines, records them in
-``state_dir/<job id>.json``, answers ``Submitted batch job <id>`` at once and runs the script
-in the background, once per ``--array`` task, with the ``SLURM_*`` variables a job sees;
+``state_dir/<job id>.json``, answers ``Submitted batch job <id>`` at once and leaves the job
+PENDING; the first ``sacct`` / ``squeue`` about it starts the script in the background, once
+per ``--array`` task, with the ``SLURM_*`` variables a job sees;
 ``srun`` runs its command with ``--output`` / ``--error`` patterns filled in; ``sacct`` reports
 the tasks' states (PENDING, RUNNING, COMPLETED, FAILED, CANCELLED) from ``state_dir``.
 """
@@ -65,16 +66,31 @@ def sbatch(args: list[str]) -> int:
         tasks = list(range(int(first), int(last) + 1))
     for task in tasks:
         job = f"{job_id}" if task is None else f"{job_id}_{task}"
+        (_state_dir() / f"{job}.task").write_text(json.dumps([str(job_id), str(task), str(script)]))
         _set_state(job, "PENDING")
+    print(f"Submitted batch job {job_id}")
+    return 0
+
+
+def _schedule(ids: list[str]) -> None:
+    """Start the pending tasks of ``ids`` (once each): a job starts when the scheduler is
+    first asked about it, never while ``sbatch`` is returning. submitit moves an array's
+    pickles into the job's folders after ``sbatch`` answers; a job started at once raced
+    with that (task 0 failed without a log under load)."""
+    for path in sorted(_state_dir().glob("*.task")):
+        if path.stem.split("_")[0] not in ids:
+            continue
+        try:  # O_EXCL: two concurrent sacct calls start a task once
+            os.close(os.open(path.with_suffix(".started"), os.O_CREAT | os.O_EXCL))
+        except FileExistsError:
+            continue
         subprocess.Popen(
-            [sys.executable, __file__, "_run", str(job_id), str(task), str(script)],
+            [sys.executable, __file__, "_run", *json.loads(path.read_text())],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             start_new_session=True,
         )
-    print(f"Submitted batch job {job_id}")
-    return 0
 
 
 def _run(job_id: str, task: str, script: str) -> int:
@@ -138,6 +154,7 @@ def _ids(args: list[str]) -> list[str]:
 
 def sacct(args: list[str]) -> int:
     """``sacct -o JobID,State,NodeList --parsable2 -j ID [-j ID ...]``."""
+    _schedule(_ids(args))
     print("JobID|State|NodeList")
     for job, state in _jobs(_ids(args)):
         print(f"{job}|{state}|localhost")
@@ -146,8 +163,10 @@ def sacct(args: list[str]) -> int:
 
 def squeue(args: list[str]) -> int:
     """``squeue -j ID``: the jobs not finished yet."""
+    ids = _ids(args) or [p.stem for p in _state_dir().glob("*.json")]
+    _schedule(ids)
     print("JOBID STATE")
-    for job, state in _jobs(_ids(args) or [p.stem for p in _state_dir().glob("*.json")]):
+    for job, state in _jobs(ids):
         if state in ("PENDING", "RUNNING"):
             print(f"{job} {state}")
     return 0

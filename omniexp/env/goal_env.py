@@ -123,7 +123,7 @@ class OmniPoseGoalEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         assert isinstance(box, spaces.Box)
         sensed_low, sensed_high = box.low[-self._n_sensed :], box.high[-self._n_sensed :]
         goal = spaces.Box(low, high, dtype=np.float32)
-        self.observation_space = spaces.Dict(
+        self.observation_space = spaces.Dict(  # type: ignore[assignment]
             {
                 "observation": spaces.Box(
                     np.concatenate([low, sensed_low]),

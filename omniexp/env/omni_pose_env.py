@@ -356,7 +356,11 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
                 )
                 self._apply_task(self._configured)
                 self._check_free(key, pose)
-                self._configured = replace(self._configured, **{key: pose})
+                self._configured = (
+                    replace(self._configured, start=pose)
+                    if key == "start"
+                    else replace(self._configured, target=pose)
+                )
         task = options.get("task")
         exploring = False
         if task is None and self.task_distribution.randomizes:

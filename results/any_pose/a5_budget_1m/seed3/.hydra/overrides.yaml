@@ -1,0 +1,5 @@
+- experiment=any_pose
+- trainer.progress=false
+- seed=3
+- trainer.total_steps=1000000
+- trainer.resume=true

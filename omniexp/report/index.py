@@ -32,8 +32,8 @@ from omniexp.report.load import (
     ReportError,
     add_groups,
     expand_paths,
-    find_run_dirs,
     read_run,
+    runs_under,
 )
 
 #: Where ``python -m omniexp.index`` writes unless told otherwise.
@@ -103,14 +103,7 @@ def index_runs(paths: Sequence[str | Path], db: Path = DEFAULT_INDEX) -> list[st
         ReportError: a path does not exist or holds no run folder; ``db`` is no index.
     """
     roots = expand_paths([str(p) for p in paths])
-    runs: list[tuple[Path, Path]] = []
-    for root in dict.fromkeys(roots):
-        found = find_run_dirs(root)
-        if not found:
-            raise ReportError(
-                f"{root}: no run folders (folders with .hydra/config.yaml or resolved_config.yaml)"
-            )
-        runs += [(run_dir, root) for run_dir in found]
+    runs = [(run_dir, root) for root, found in runs_under(roots) for run_dir in found]
     now = datetime.now(timezone.utc).isoformat(timespec="seconds")
     rows: dict[str, dict[str, Any]] = {}
     for run_dir, root in runs:  # a run under two of the folders: labelled by the first

@@ -365,6 +365,23 @@ def _split_by_config(runs: pd.DataFrame, parsed: list[dict[str, str]], ignore: t
                     parsed[i][key] = str(list(value)) if isinstance(value, tuple) else str(value)
 
 
+def runs_under(roots: Sequence[Path]) -> list[tuple[Path, list[Path]]]:
+    """(root, its run folders) for each distinct root, in order.
+
+    Raises:
+        ReportError: a root holds no run folder.
+    """
+    found = []
+    for root in dict.fromkeys(roots):
+        run_dirs = find_run_dirs(root)
+        if not run_dirs:
+            raise ReportError(
+                f"{root}: no run folders (folders with .hydra/config.yaml or resolved_config.yaml)"
+            )
+        found.append((root, run_dirs))
+    return found
+
+
 def load_runs(paths: Sequence[str | Path], ignore: Iterable[str] = ()) -> pd.DataFrame:
     """All run folders under ``paths`` (dirs or glob patterns) as one frame, one row per run.
 
@@ -373,12 +390,7 @@ def load_runs(paths: Sequence[str | Path], ignore: Iterable[str] = ()) -> pd.Dat
     """
     roots = expand_paths([str(p) for p in paths])
     rows: list[dict[str, Any]] = []
-    for root in dict.fromkeys(roots):
-        run_dirs = find_run_dirs(root)
-        if not run_dirs:
-            raise ReportError(
-                f"{root}: no run folders (folders with .hydra/config.yaml or resolved_config.yaml)"
-            )
+    for root, run_dirs in runs_under(roots):
         prefix = f"{root.name}/" if len(roots) > 1 else ""
         for run_dir in run_dirs:
             row = read_run(run_dir, root)

@@ -60,7 +60,8 @@ class Hindsight:
         return self.goals > 0
 
     def record(self, action: np.ndarray, info: dict[str, Any]) -> None:
-        """Remember one step of the current episode (its action and what it hit)."""
+        """Remember one step of the current episode (its action and what it hit); the
+        trainer calls it only when relabelling is on."""
         if self.enabled:
             self.actions.append(np.array(action, dtype=np.float32))
             self.flags.append((bool(info["collision"]), bool(info["out_of_map"])))

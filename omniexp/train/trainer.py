@@ -288,7 +288,8 @@ class Trainer:
         next_obs, reward, terminated, truncated, info = step
         # Only a real termination masks the bootstrap; truncation is stored as non-terminal.
         self.buffer.add(self.obs, action, reward, next_obs, terminated)
-        self.hindsight.record(action, info)
+        if self.hindsight.goals:  # no call per step when relabelling is off
+            self.hindsight.record(action, info)
         self.obs = next_obs
         self.step += 1
         self.noise.schedule.on_step()

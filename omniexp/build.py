@@ -209,7 +209,7 @@ def make_buffer(cfg: DictConfig, obs_dim: int, act_dim: int) -> ReplayBuffer:
 
 
 def make_settings(cfg: DictConfig) -> TrainerSettings:
-    from omniexp.train.trainer import FINAL_POLICIES, TrainerSettings
+    from omniexp.train.trainer import CANDIDATE_ACTORS, FINAL_POLICIES, TrainerSettings
 
     t, a = cfg.trainer, cfg.agent
     settings = TrainerSettings(
@@ -223,6 +223,7 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
         progress=bool(t.progress),
         eval_images=bool(t.eval_images),
         final_policy=str(t.final_policy),
+        candidate_actors=tuple(str(a) for a in t.get("candidate_actors", ["online"])),
         eval_episodes=int(t.eval_episodes),
         test_episodes=int(t.test_episodes),
         eval_seed=int(t.eval_seed),
@@ -234,6 +235,17 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
         raise ConfigError(
             f"trainer.final_policy: must be one of {', '.join(FINAL_POLICIES)}, "
             f"got {settings.final_policy!r}"
+        )
+    actors = settings.candidate_actors
+    if not actors or len(set(actors)) != len(actors) or not set(actors) <= set(CANDIDATE_ACTORS):
+        raise ConfigError(
+            "trainer.candidate_actors: a non-empty list of distinct names from "
+            f"{', '.join(CANDIDATE_ACTORS)}, got {list(actors)}"
+        )
+    if settings.final_policy == "last" and "online" not in actors:
+        raise ConfigError(
+            "trainer.candidate_actors: trainer.final_policy=last ships the online actor; "
+            f"selecting among {list(actors)} needs trainer.final_policy=best"
         )
     checks = {
         "trainer.total_steps": (settings.total_steps, 1),

@@ -139,12 +139,22 @@ def _plain(cfg: DictConfig) -> dict[str, Any]:
     return {str(k): v for k, v in data.items()}
 
 
+#: Keys a resume may change because they select among policies and never touch the
+#: training stream (recorded in ``extensions.json``).
+SELECTION_KEYS = ("trainer.candidate_actors",)
+
+
+def _selection_key(difference: str) -> bool:
+    return any(difference.startswith((f"{k}:", f"{k}.")) for k in SELECTION_KEYS)
+
+
 def resume_differences(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """What a resume may not change: :func:`config_differences` except a larger
-    ``trainer.total_steps`` (a smaller one is listed: a run can be extended, not shortened)."""
+    ``trainer.total_steps`` (a smaller one is listed: a run can be extended, not shortened)
+    and the :data:`SELECTION_KEYS`."""
     old = (stored.get("trainer") or {}).get("total_steps")
     new = (current.get("trainer") or {}).get("total_steps")
-    differences = config_differences(stored, current)
+    differences = [d for d in config_differences(stored, current) if not _selection_key(d)]
     if isinstance(old, int) and isinstance(new, int) and new > old:
         differences = [d for d in differences if not d.startswith("trainer.total_steps:")]
     return differences
@@ -190,7 +200,7 @@ def _check_resume(cfg: DictConfig, run_dir: Path) -> None:
         raise RunDirError(
             f"trainer.resume: {run_dir} was started with another config, {differences[0]}{more}; "
             f"resume it with the config in its {RESOLVED_CONFIG} (only trainer.total_steps "
-            "may grow) or launch into another folder"
+            "may grow, and trainer.candidate_actors change) or launch into another folder"
         )
 
 
@@ -206,23 +216,41 @@ def clear_run(run_dir: Path) -> None:
 
 
 def record_extension(cfg: DictConfig, run_dir: Path, step: int) -> None:
-    """After a resume: if ``trainer.total_steps`` grew, write it into the run's
-    ``resolved_config.yaml`` and append ``{from, to, at_step, time}`` to ``extensions.json``."""
+    """After a resume: if ``trainer.total_steps`` grew or a :data:`SELECTION_KEYS` value
+    changed, write the new values into the run's ``resolved_config.yaml`` and append
+    ``{from_total_steps, to_total_steps, at_step, time}`` (with ``changed``: ``{key: [from,
+    to]}`` when a selection key changed) to ``extensions.json``."""
     stored = read_resolved_config(run_dir)
     if stored is None:
         return
+    current = _plain(cfg)
     old = (stored.get("trainer") or {}).get("total_steps")
     new = int(cfg.trainer.total_steps)
-    if not isinstance(old, int) or new <= old:
+    grew = isinstance(old, int) and new > old
+    changed = {}
+    for key in SELECTION_KEYS:
+        section, name = key.split(".")
+        before, after = (stored.get(section) or {}).get(name), current[section].get(name)
+        if before != after:
+            changed[key] = [before, after]
+            stored.setdefault(section, {})[name] = after
+    if not grew and not changed:
         return
+    entry: dict[str, Any] = {
+        "from_total_steps": old,
+        "to_total_steps": new if grew else old,
+        "at_step": step,
+        "time": time.time(),
+    }
+    if changed:
+        entry["changed"] = changed
     record = read_json(run_dir / EXTENSIONS) or {"extensions": []}
-    record["extensions"].append(
-        {"from_total_steps": old, "to_total_steps": new, "at_step": step, "time": time.time()}
-    )
-    stored["trainer"]["total_steps"] = new
+    record["extensions"].append(entry)
+    if grew:
+        stored["trainer"]["total_steps"] = new
     write_atomic(run_dir / RESOLVED_CONFIG, OmegaConf.to_yaml(OmegaConf.create(stored)))
     write_json(run_dir / EXTENSIONS, record)
-    log.info("%s: extended from %d to %d steps", run_dir, old, new)
+    log.info("%s: resumed with total_steps %s -> %d, changed %s", run_dir, old, new, changed)
 
 
 def finished(run_dir: Path) -> bool:

@@ -55,6 +55,10 @@ class TrainerSettings:
         final_policy: ``last`` reports the policy at ``total_steps``; ``best`` reports the
             policy of the best validation result on the way (:func:`validation_score`; SB3's
             EvalCallback practice), with the last policy's numbers kept as ``last_*``.
+        candidate_actors: the actors ``final_policy=best`` selects among at every
+            evaluation: ``online`` (the trained actor) and ``target`` (its Polyak average,
+            the target actor; validated as ``target_val_*``, its last test set as
+            ``last_target_test_*``). Selection-only: the training stream is the same.
         eval_episodes, test_episodes: sizes of the validation and test sets
             (omniexp/train/protocol.py); eval_seed, test_seed: their seeds.
         goal_position_tol [m], goal_orientation_tol_deg [deg]: "within goal".
@@ -70,6 +74,7 @@ class TrainerSettings:
     progress: bool = True
     eval_images: bool = True
     final_policy: str = "last"
+    candidate_actors: tuple[str, ...] = ("online",)
     eval_episodes: int = 20
     test_episodes: int = 100
     eval_seed: int = 1
@@ -83,6 +88,8 @@ class TrainerSettings:
 
 
 FINAL_POLICIES = ("last", "best")
+#: ``trainer.candidate_actors``: the online actor and its Polyak-averaged target actor.
+CANDIDATE_ACTORS = ("online", "target")
 
 #: metrics of the last policy that a ``final_policy=best`` run keeps as ``last_<key>``.
 LAST_KEYS = ("final_position_error", "orientation_error_deg", "success", "collision", "out_of_map")
@@ -132,7 +139,8 @@ class Trainer:
         self.learner_stats: dict[str, float] = {}
         self.obs = np.zeros(0)
         self.wall_time = 0.0
-        self.best: dict[str, Any] | None = None  # {step, score, actor}: final_policy=best
+        # {step, score, actor, source}: final_policy=best; source is a candidate actor
+        self.best: dict[str, Any] | None = None
         self.test_rows: list[dict[str, Any]] = []  # the test episodes of the shipped policy
         self.protocol_env = protocol_env
         self.hindsight = hindsight or Hindsight(env, 0)
@@ -433,6 +441,9 @@ class Trainer:
         result: EpisodeResult = run_episode(self.eval_env, self.agent.act, self._paper_task)
         metrics = dict(result.metrics)
         metrics.update(self._protocol("val", self.agent.act, self.validation)[0])
+        if "target" in self.s.candidate_actors:
+            target = actor_policy(self.agent.actor_target)
+            metrics.update(self._protocol("target_val", target, self.validation)[0])
         with torch.no_grad():
             obs = torch.as_tensor(
                 self.eval_env.state_def.observe(
@@ -481,16 +492,22 @@ class Trainer:
         return {f"{prefix}_{k}": summary[k] for k in SUMMARY_KEYS}, rows
 
     def _remember_if_best(self, metrics: dict[str, Any]) -> None:
+        """Keep the candidate actor of this evaluation if its validation score is the best so
+        far (ties keep the earlier one, and online before target)."""
         if self.s.final_policy != "best":
             return
-        if "val_within_goal_rate" in metrics:
-            summary = {k: metrics[f"val_{k}"] for k in SUMMARY_KEYS}
-            score = validation_score(summary)
-        else:  # a trainer built without a protocol env (tests of the loop itself)
-            score = selection_score(metrics)
-        if self.best is None or score < self.best["score"]:
-            actor = {k: v.detach().clone() for k, v in self.agent.actor.state_dict().items()}
-            self.best = {"step": self.step, "score": score, "actor": actor}
+        for source in self.s.candidate_actors:
+            prefix = "val_" if source == "online" else f"{source}_val_"
+            if f"{prefix}within_goal_rate" in metrics:
+                score = validation_score({k: metrics[f"{prefix}{k}"] for k in SUMMARY_KEYS})
+            elif source == "online":  # a trainer built without a protocol env (loop tests)
+                score = selection_score(metrics)
+            else:
+                continue
+            if self.best is None or score < self.best["score"]:
+                net = self.agent.actor if source == "online" else self.agent.actor_target
+                actor = {k: v.detach().clone() for k, v in net.state_dict().items()}
+                self.best = {"step": self.step, "score": score, "actor": actor, "source": source}
 
     def final_evaluation(self, logger: RunLogger) -> dict[str, Any]:
         """The evaluation at ``total_steps``, then the test set (``test_*``) of the shipped
@@ -501,6 +518,9 @@ class Trainer:
         # the actor module, as omniexp.evaluate drives it: the same kernels on every CPU
         # (agent.act runs the manual backend's, which may round differently)
         last_test, last_rows = self._protocol("test", actor_policy(self.agent.actor), self.test)
+        if "target" in self.s.candidate_actors:  # the last target actor: measured, not shipped
+            target_test = self._protocol("test", actor_policy(self.agent.actor_target), self.test)
+            last.update({f"last_target_{k}": v for k, v in target_test[0].items()})
         if self.s.final_policy != "best" or self.best is None:
             last.update(last_test)
             logger.scalars(_test_tags(last_test), self.step)
@@ -513,6 +533,8 @@ class Trainer:
         metrics: dict[str, Any] = dict(result.metrics)
         metrics["q_start"] = last["q_start"]
         metrics["selected_step"] = int(self.best["step"])
+        metrics["selected_actor"] = str(self.best.get("source", "online"))
+        metrics.update({k: v for k, v in last.items() if k.startswith("last_target_")})
         metrics.update({f"last_{k}": last[k] for k in LAST_KEYS})
         test, self.test_rows = self._protocol("test", policy, self.test)
         metrics.update(test)

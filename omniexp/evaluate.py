@@ -1,7 +1,7 @@
 """The test protocol from outside a run.
 
-``python -m omniexp.evaluate RUN_DIR... [--policy best|last] [--episodes N] [--layouts A:B]
-[--seed S] [--controller reference] [--out PATH]``
+``python -m omniexp.evaluate RUN_DIR... [--policy best|last|last_target] [--episodes N]
+[--layouts A:B] [--seed S] [--controller reference] [--out PATH]``
 
 ``python -m omniexp.evaluate [RUN_DIR | CONFIG.yaml] --sb3 MODEL.zip [...]``
 
@@ -16,9 +16,11 @@ noise) on a set of test episodes (omniexp/env/tasks.py):
   ``--seed``.
 
 ``--policy`` is the run's shipped policy by default (``best`` for a
-``trainer.final_policy=best`` run, else ``last``). ``--controller reference`` drives the
-classical reference controller (omniexp/controllers/reference.py, the floor) on exactly the same
-episodes instead, ending on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
+``trainer.final_policy=best`` run, else ``last``); ``last_target`` is the last checkpoint's
+target actor (the Polyak average of the online actor, ``trainer.candidate_actors``).
+``--controller reference`` drives the classical reference controller
+(omniexp/controllers/reference.py, the floor) on exactly the same episodes instead, ending
+on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
 
 A Stable-Baselines3 model trained on ``omniexp/OmniPoseGoal-v0`` (``benchmarks/peer_sb3.py``)
 is judged on the same episodes, in the same env, by the same rules:
@@ -69,7 +71,7 @@ from omniexp.train.protocol import Tolerance, run_set
 if TYPE_CHECKING:
     import torch
 
-POLICIES = ("best", "last")
+POLICIES = ("best", "last", "last_target")
 #: The SB3 model of a peer folder (``benchmarks/peer_sb3.py``).
 PEER_MODEL = "model.zip"
 COLUMNS = (
@@ -95,15 +97,16 @@ def load_actor(
     run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str
 ) -> torch.nn.Module:
     """The run's actor network (a ``torch.nn.Module``: obs (B, obs_dim) -> action
-    (B, act_dim) in [-1, 1]) from ``checkpoints/last.pt``: the last policy, or for ``best``
-    the checkpoint's best actor (a ``trainer.final_policy=best`` run)."""
+    (B, act_dim) in [-1, 1]) from ``checkpoints/last.pt``: the last policy, for
+    ``last_target`` its target actor, for ``best`` the checkpoint's best actor (a
+    ``trainer.final_policy=best`` run)."""
     from omniexp.build import make_agent
     from omniexp.train.checkpoint import load_checkpoint
 
     state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
     agent = make_agent(cfg, obs_dim, act_dim)
     agent.load_state_dict(state["agent"])
-    actor = agent.actor
+    actor = agent.actor_target if which == "last_target" else agent.actor
     if which == "best":
         best = state.get("best")
         if not best:
@@ -294,7 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "run_dirs", type=Path, nargs="*", help="run or peer folders (with --sb3: one, or a YAML)"
     )
-    parser.add_argument("--policy", help="best | last (default: the run's shipped policy)")
+    parser.add_argument(
+        "--policy", help="best | last | last_target (default: the run's shipped policy)"
+    )
     parser.add_argument("--episodes", type=int, help="episodes (default: the run's test set)")
     parser.add_argument("--layouts", help="A:B: random layouts A .. B-1, spread evenly")
     parser.add_argument("--seed", type=int, help="seed of the episodes (default: test_seed)")
@@ -304,7 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.policy is not None and args.policy not in POLICIES:
-            raise ConfigError(f"--policy: must be one of best, last, got {args.policy!r}")
+            raise ConfigError(
+                f"--policy: must be one of {', '.join(POLICIES)}, got {args.policy!r}"
+            )
         if args.controller not in (None, "reference"):
             raise ConfigError(f"--controller: must be reference, got {args.controller!r}")
         if args.episodes is not None and args.episodes < 1:

@@ -18,7 +18,10 @@ RANDOM = ["env.task.start=random", "env.task.target=random", "env.task.layout=ra
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     run_dir = tmp_path_factory.mktemp("run")
-    metrics = run_tiny(run_dir, *RANDOM, "trainer.final_policy=best", "trainer.test_episodes=30")
+    metrics = run_tiny(
+        run_dir, *RANDOM, "trainer.final_policy=best", "trainer.test_episodes=30",
+        "trainer.candidate_actors=[online,target]",
+    )  # fmt: skip
     return run_dir, metrics
 
 
@@ -35,6 +38,10 @@ def test_reproduces_the_runs_own_test_figures(
     assert main([str(run_dir), "--policy", "last", "--out", str(run_dir / "last.json")]) == 0
     last = json.loads((run_dir / "last.json").read_text())["summary"]
     assert last == {k: metrics[f"last_test_{k}"] for k in SUMMARY_KEYS}
+    out_target = run_dir / "last_target.json"
+    assert main([str(run_dir), "--policy", "last_target", "--out", str(out_target)]) == 0
+    target = json.loads(out_target.read_text())["summary"]
+    assert target == {k: metrics[f"last_target_test_{k}"] for k in SUMMARY_KEYS}
     out = capsys.readouterr().out.splitlines()
     assert out[-1].startswith("| mean over 1 runs |")
 
@@ -76,7 +83,7 @@ def test_layouts_spread_the_episodes_evenly(run: tuple[Path, dict], tmp_path: Pa
     [
         (["--layouts", "5"], "error: --layouts: need A:B"),
         (["--layouts", "9:3"], "--layouts: need 0 <= A < B"),
-        (["--policy", "worst"], "error: --policy: must be one of best, last"),
+        (["--policy", "worst"], "error: --policy: must be one of best, last, last_target"),
         (["--episodes", "0"], "error: --episodes: must be >= 1"),
         (["--controller", "pid"], "error: --controller: must be reference"),
     ],

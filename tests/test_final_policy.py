@@ -91,3 +91,56 @@ def test_selection_score_prefers_safe_precise_episodes() -> None:
 def test_unknown_final_policy_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"trainer\.final_policy: must be one of last, best"):
         make_trainer(compose_tiny("trainer.final_policy=worst"), tmp_path)
+
+
+def _target_scores(evals: list[dict]) -> list[float]:
+    return [validation_score({k: e[f"target_val_{k}"] for k in SUMMARY_KEYS}) for e in evals]
+
+
+def test_the_target_actor_as_a_candidate_changes_the_selection_only(tmp_path: Path) -> None:
+    """``trainer.candidate_actors=[online,target]``: the target actor is validated at every
+    evaluation and may be shipped; the training stream and the online figures are unchanged."""
+    from omniexp.train.checkpoint import load_checkpoint
+
+    common = ("trainer.final_policy=best", "trainer.eval_interval=50")
+    alone = run_tiny(tmp_path / "online", *common)
+    both = run_tiny(tmp_path / "both", *common, "trainer.candidate_actors=[online,target]")
+    evals, evals_alone = _evaluations(tmp_path / "both"), _evaluations(tmp_path / "online")
+    assert [{k: v for k, v in e.items() if not k.startswith("target_")} for e in evals] == (
+        evals_alone
+    )
+    assert all(e["target_val_episodes"] == 20 for e in evals)
+    assert {k: v for k, v in both.items() if k.startswith("last_test_")} == {
+        k: v for k, v in alone.items() if k.startswith("last_test_")
+    }
+    ckpt = {
+        name: load_checkpoint(tmp_path / name / "checkpoints" / "last.pt")
+        for name in ("online", "both")
+    }
+    for net in ("actor", "actor_target", "critic"):
+        a, b = ckpt["online"]["agent"][net], ckpt["both"]["agent"][net]
+        assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a), net
+    # the best of (step, actor) on validation; ties keep the earlier step, online first
+    pairs = zip(_validation_scores(evals), _target_scores(evals), strict=True)
+    scores = [s for pair in pairs for s in pair]
+    pick = int(np.argmin(scores))
+    assert both["selected_step"] == evals[pick // 2]["step"]
+    assert both["selected_actor"] == ("online", "target")[pick % 2]
+    assert alone["selected_actor"] == "online"
+    assert both["last_target_test_episodes"] == 100
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["trainer.candidate_actors=[]"], r"trainer\.candidate_actors: a non-empty list"),
+        (["trainer.candidate_actors=[online,online]"], r"trainer\.candidate_actors: a non-empty"),
+        (["trainer.candidate_actors=[polyak]"], r"of distinct names from online, target, got"),
+        (["trainer.candidate_actors=[target]"], r"final_policy=last ships the online actor"),
+    ],
+)
+def test_bad_candidate_actors_are_config_errors(
+    tmp_path: Path, overrides: list[str], message: str
+) -> None:
+    with pytest.raises(ConfigError, match=message):
+        make_trainer(compose_tiny(*overrides), tmp_path)

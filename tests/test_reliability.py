@@ -190,6 +190,26 @@ def test_resume_with_a_larger_budget_is_allowed_and_recorded(
     check_launch(cfg, run_dir)  # resuming the extended run with its own config is fine
 
 
+def test_resume_may_add_the_target_actor_as_a_candidate_and_records_it(
+    finished_run: Path, tmp_path: Path
+) -> None:
+    """``trainer.candidate_actors`` selects among policies and never touches the training
+    stream: a resume may change it (recorded); any other change is still refused."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished_run, run_dir)
+    both = "trainer.candidate_actors=[online,target]"
+    with pytest.raises(RunDirError, match=r"another config, trainer\.eval_seed: 1 -> 5"):
+        check_launch(compose_run("trainer.resume=true", both, "trainer.eval_seed=5"), run_dir)
+    cfg = compose_run("trainer.resume=true", "trainer.total_steps=450", both)
+    check_launch(cfg, run_dir)
+    metrics = train(cfg, run_dir)
+    assert metrics["last_target_test_episodes"] == metrics["test_episodes"]
+    [record] = json.loads((run_dir / "extensions.json").read_text())["extensions"]
+    assert record["changed"] == {"trainer.candidate_actors": [["online"], ["online", "target"]]}
+    assert (record["from_total_steps"], record["to_total_steps"]) == (300, 450)
+    check_launch(cfg, run_dir)  # the recorded config is the new one
+
+
 def test_resume_into_an_empty_folder_says_there_is_nothing_to_resume(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -642,9 +662,10 @@ def reliability_markdown() -> str:
         "  `.hydra/` and the job log aside, before training).",
         "- A resume must use the config the run started with (`resolved_config.yaml`; runtime",
         "  keys such as `trainer.progress` and `trainer.torch_threads` aside). Only",
-        "  `trainer.total_steps` may grow: the new budget is written into `resolved_config.yaml`",
-        "  and each extension appended to `extensions.json` (`from_total_steps`,",
-        "  `to_total_steps`, `at_step`, `time`).",
+        "  `trainer.total_steps` may grow and `trainer.candidate_actors` (selection only) change:",
+        "  the new values are written into `resolved_config.yaml` and each extension appended to",
+        "  `extensions.json` (`from_total_steps`, `to_total_steps`, `at_step`, `time`, and",
+        "  `changed` for a changed selection key).",
         "- `trainer.resume=true` into a folder without a checkpoint warns `nothing to resume in",
         "  <dir>; starting from step 0` and trains: re-launching a whole sweep with resume is then",
         "  safe for jobs that never started.",

@@ -243,12 +243,12 @@ class TrainerConfig:
 
 @dataclass
 class AblationConfig:
-    """Which row of the ablation table a run is (``conf/ablation/``): the step number, the
-    step's option name and the one change it adds to the previous step."""
+    """Which row of the ablation table a run is (``conf/ablation/``): the step number and the
+    step's option name. What the step changes is not written down: the report computes it from
+    the resolved configs (``omniexp.report.ablation.change_label``)."""
 
     step: int = MISSING
     name: str = MISSING
-    change: str = MISSING
 
 
 @dataclass

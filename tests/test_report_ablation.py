@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -19,49 +21,23 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.config import register_resolvers, validate
 from omniexp.report import bootstrap_ci, load_runs, main
-from omniexp.report.ablation import ablation_table, best_evaluation_error, first_success_step
+from omniexp.report.ablation import (
+    ablation_table,
+    best_evaluation_error,
+    change_label,
+    first_success_step,
+)
+from omniexp.runfiles import config_differences, flatten_config
 
-#: The steps in order and what each one adds to the previous one (dotted key -> value).
-STEPS: list[tuple[str, dict[str, Any]]] = [
-    ("a0_paper", {"trainer.total_steps": 100000, "trainer.eval_interval": 10000}),
-    ("a1_normalize", {"state.normalize": True}),
-    ("a2_horizon", {"agent.gamma": 0.99, "agent.tau": 0.005}),
-    (
-        "a3_shaped",
-        {
-            "reward.terms.pose_reached._target_": "omniexp.env.shaping.PoseReachedBonus",
-            "termination.rules.pose_reached._target_": "omniexp.env.terminations.PoseReached",
-        },
-    ),
-    ("a4_goal_obstacles", {"state._target_": "omniexp.env.states.GoalObstaclesState"}),
-    ("a5_exploring_starts", {"env.random_start_prob": 0.5}),
-    ("a6_td3", {"agent._target_": "omniexp.agents.ddpg.TD3", "agent.actor_lr": 1e-3}),
-    ("a7_log_progress", {"reward.k_logd": 2.0, "reward.k_logtheta": 1.0}),
-    (
-        "a8_fine_state",
-        {"state.fine_position_scale": 0.2, "state.fine_orientation_scale_deg": 10.0},
-    ),
-    ("a9_select_best", {"trainer.final_policy": "best"}),
-    ("a10_budget", {"trainer.total_steps": 150000, "trainer.eval_interval": 5000}),
-    ("a11_long_episodes", {"env.max_episode_steps": 800}),
-]
-#: The top-level part of the config each step may change (besides ``ablation``).
-TOUCHES = {
-    "a0_paper": ("trainer.",),
-    "a1_normalize": ("state.",),
-    "a2_horizon": ("agent.",),
-    "a3_shaped": ("reward.", "termination."),
-    "a4_goal_obstacles": ("state.",),
-    "a5_exploring_starts": ("env.",),
-    "a6_td3": ("agent.",),
-    "a7_log_progress": ("reward.",),
-    "a9_select_best": ("trainer.",),
-    "a8_fine_state": ("state.",),
-    "a10_budget": ("trainer.",),
-    "a11_long_episodes": ("env.",),
-}
 #: The step that is exactly ``experiment=best`` (but for the ablation metadata).
 BEST_STEP = "a11_long_episodes"
+ABLATION = Path(CONF) / "ablation"
+
+
+def step_files() -> list[tuple[str, dict[str, Any]]]:
+    """(option name, its YAML) of every step, in step order."""
+    found = [(p.stem, yaml.safe_load(p.read_text())) for p in ABLATION.glob("*.yaml")]
+    return sorted(found, key=lambda item: item[1]["ablation"]["step"])
 
 
 def composed(*overrides: str) -> DictConfig:
@@ -88,38 +64,136 @@ def flat(cfg: DictConfig) -> dict[str, Any]:
     return out
 
 
-def changed(a: dict[str, Any], b: dict[str, Any]) -> set[str]:
-    return {k for k in a.keys() | b.keys() if a.get(k, "<absent>") != b.get(k, "<absent>")}
+def differing(a: dict[str, Any], b: dict[str, Any]) -> set[str]:
+    """The keys whose values differ, the ablation metadata aside."""
+    keys = {d.split(":")[0] for d in config_differences(a, b)}
+    return {k for k in keys if k.split(".")[0] != "ablation"}
 
 
-def test_step_options_are_the_documented_ones() -> None:
-    names = sorted(p.stem for p in (Path(CONF) / "ablation").glob("*.yaml"))
-    assert names == sorted(name for name, _ in STEPS)
+def resolved(*overrides: str, resolve: bool = True) -> dict[str, Any]:
+    """The composed config flattened, resolved as the report reads a run's (or with its
+    interpolations as written)."""
+    container = OmegaConf.to_container(composed(*overrides), resolve=resolve)
+    assert isinstance(container, dict)
+    return flatten_config(container)
+
+
+def set_by(step_yaml: dict[str, Any]) -> tuple[dict[str, Any], set[str]]:
+    """What a step's YAML sets itself: its body's dotted keys -> values, and the groups whose
+    option it overrides in its defaults."""
+    body = {k: v for k, v in step_yaml.items() if k not in ("defaults", "ablation")}
+    groups = {
+        key.removeprefix("override /")
+        for entry in step_yaml["defaults"]
+        if isinstance(entry, dict)
+        for key in entry
+        if key.startswith("override /")
+    }
+    return flatten_config(body), groups
+
+
+def test_steps_are_numbered_in_order_each_pulling_the_previous_one() -> None:
+    steps = step_files()
+    assert [y["ablation"]["step"] for _, y in steps] == list(range(len(steps)))
+    assert all(y["ablation"]["name"] == name for name, y in steps)
+    assert steps[0][1]["defaults"][0] == {"/experiment@_global_": "paper_proposed"}
+    for (before, _), (_, step_yaml) in itertools.pairwise(steps):
+        assert step_yaml["defaults"][0] == before
 
 
 def test_steps_are_cumulative_one_change_each() -> None:
-    previous = flat(composed("experiment=paper_proposed"))
-    for k, (name, change) in enumerate(STEPS):
+    """Each step changes only what its own YAML sets (its body's keys, the groups it
+    overrides), the label names each of its body's new values, and later steps keep them."""
+    previous = resolved("experiment=paper_proposed")
+    written = resolved("experiment=paper_proposed", resolve=False)
+    kept: dict[str, Any] = {}
+    for k, (name, step_yaml) in enumerate(step_files()):
         cfg = composed(f"ablation={name}")
         validate(cfg)
         assert (cfg.ablation.step, cfg.ablation.name) == (k, name)
-        assert cfg.ablation.change
-        values = flat(cfg)
-        so_far: dict[str, Any] = {}  # every change so far, this one included (later wins)
-        for _, earlier in STEPS[: k + 1]:
-            so_far.update(earlier)
-        for key, value in so_far.items():
+        values = resolved(f"ablation={name}")
+        body, groups = set_by(step_yaml)
+        kept.update(body)
+        for key, value in kept.items():
             assert values[key] == pytest.approx(value), (name, key)
-        assert {key for key in change if previous.get(key) != change[key]} == set(change), name
-        diff = changed(previous, values)
-        assert diff and all(key.startswith(TOUCHES[name]) for key in diff), (name, diff)
+        as_written = resolved(f"ablation={name}", resolve=False)  # interpolations unexpanded
+        diff = differing(written, as_written)
+        assert diff, name
+        assert all(key in body or key.split(".")[0] in groups for key in diff), (name, diff)
+        written = as_written
+        label = change_label(previous, values)
+        for key in body:
+            if previous.get(key) != values[key]:
+                assert f"{key}=" in label, (name, key, label)
         previous = values
     assert composed("ablation=a4_goal_obstacles").state.normalize is True  # kept
 
 
 def test_a0_is_paper_proposed_on_the_common_budget() -> None:
-    a0, paper = flat(composed("ablation=a0_paper")), flat(composed("experiment=paper_proposed"))
-    assert changed(a0, paper) == {"trainer.total_steps", "trainer.eval_interval"}
+    a0, paper = resolved("ablation=a0_paper"), resolved("experiment=paper_proposed")
+    body, groups = set_by(dict(step_files())["a0_paper"])
+    assert not groups
+    assert differing(paper, a0) == set(body)
+
+
+def test_docs_list_the_computed_labels() -> None:
+    """docs/report.md's table of the steps and docs/results.md's ablation table show, per
+    step, what the report computes from the composed configs."""
+    labels, previous = {}, resolved("experiment=paper_proposed")
+    for name, step_yaml in step_files():
+        values = resolved(f"ablation={name}")
+        labels[step_yaml["ablation"]["step"]] = change_label(previous, values)
+        previous = values
+    docs = Path(CONF).parent / "docs"
+    steps_table = re.findall(
+        r"^\| (\d+) \| `a\d+_\w+` \| `([^`]*)`", (docs / "report.md").read_text(), re.M
+    )
+    assert {int(k): v for k, v in steps_table} == labels
+    text = (docs / "results.md").read_text()
+    section = text[text.index("## The ablation:") :]
+    results = re.findall(r"^\| (\d+) \| ([^|]+) \| \d+ \|", section[: section.index("\n## ")], re.M)
+    rows = {int(k): v for k, v in results if not v.startswith("a0_")}
+    assert rows == {k: v for k, v in labels.items() if k > 0}
+
+
+def test_change_label_rules() -> None:
+    before = {
+        "seed": 0,
+        "ablation.step": 1,
+        "trainer.progress": True,
+        "agent._target_": "omniexp.agents.ddpg.DDPG",
+        "agent.lr": 1e-4,
+        "reward.k": 1.0,
+        "reward.gone": 3,
+        "reward.terms.a._target_": "m.A",
+        "reward.terms.a.k": 1.0,
+        "reward.terms.old._target_": "m.Old",
+        "env.flag": False,
+        "env.start": (1.0, 2.0),
+    }
+    after = {
+        "seed": 5,
+        "ablation.step": 2,
+        "trainer.progress": False,
+        "agent._target_": "omniexp.agents.ddpg.TD3",
+        "agent.lr": 1e-3,
+        "agent.delay": 2,
+        "reward.k": 2.0,
+        "reward.extra": 0.5,
+        "reward.terms.a._target_": "m.A",
+        "reward.terms.a.k": 2.0,
+        "reward.terms.new._target_": "m.New",
+        "reward.terms.new.v": 1,
+        "env.flag": True,
+        "env.start": (1.0, 3.0),
+        "env.added": None,
+    }
+    assert change_label(before, after) == (
+        "agent=TD3 agent.lr=0.001 +env.added=null env.flag=true env.start=[1,3] reward.k=2 "
+        "reward.terms[+new,-old]"
+    )
+    assert change_label(before, before) == ""
+    assert change_label({"x.y": 1}, {}) == "~x.y"
 
 
 def test_best_step_is_experiment_best() -> None:
@@ -147,7 +221,7 @@ def test_tiny_budget_of_a_step_with_experiment_smoke() -> None:
 
 def test_sweep_glob_runs_every_step() -> None:
     jobs = sweep_jobs(["ablation=glob(a*)", "seed=range(0,2)"])
-    names = sorted(name for name, _ in STEPS)  # glob sorts: a10 < a2
+    names = sorted(name for name, _ in step_files())  # glob sorts: a10 < a2
     assert jobs == [[f"ablation={n}", f"seed={s}"] for n in names for s in (0, 1)]
 
 
@@ -185,7 +259,8 @@ def write_run(
         "seed": seed,
         "env": {"d0": D0, "target": [8.0, 7.2, 90.0]},
         "trainer": {"total_steps": 400},
-        "ablation": None if step is None else {"step": step, "name": name, "change": f"c{step}"},
+        "agent": {"tau": 0.001 * (step or 0)},  # what each step changes
+        "ablation": None if step is None else {"step": step, "name": name},
     }
     hydra = run_dir / ".hydra"
     hydra.mkdir(parents=True)
@@ -251,7 +326,7 @@ def test_ablation_table_numbers(fake_ablation: Path) -> None:
     table = ablation_table(load_runs([fake_ablation]), n_resamples=500)
     assert table["step"].tolist() == [0, 2, 10]
     assert table["name"].tolist() == ["a0_paper", "a2_horizon", "a10_last"]
-    assert table["change"].tolist() == ["c0", "c2", "c10"]
+    assert table["change"].tolist() == ["a0_paper", "agent.tau=0.002", "agent.tau=0.01"]
     assert table[["n", "ok", "failed", "missing"]].values.tolist() == [
         [2, 2, 0, 0],
         [4, 3, 1, 0],
@@ -298,7 +373,7 @@ def test_cli_ablation_format(fake_ablation: Path, capsys: pytest.CaptureFixture[
     out = fake_ablation / "report"
     csv = pd.read_csv(out / "ablation.csv")
     assert csv["step"].tolist() == [0, 2, 10] and csv["n"].tolist() == [2, 4, 3]
-    assert (out / "ablation.md").read_text().count("| 10 | c10 |") == 1
+    assert (out / "ablation.md").read_text().count("| 10 | agent.tau=0.01 |") == 1
     assert (out / "summary.csv").exists()
 
 
@@ -327,6 +402,7 @@ def test_other_varying_overrides_give_one_table_each(fake_ablation: Path) -> Non
     ]
     assert table["position_error_mean"].iloc[-1] == pytest.approx(1.5)
     assert math.isnan(table["position_error_delta"].iloc[-1])
+    assert table["change"].iloc[-1] == "a0_paper"  # a family's first row: its step's name
 
 
 @pytest.mark.slow
@@ -338,7 +414,7 @@ def test_real_step_run_records_its_row(tmp_path: Path, capsys: pytest.CaptureFix
     saved = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
     assert saved.ablation.step == 1 and saved.ablation.name == "a1_normalize"
     assert main([str(run_dir), "--format", "ablation", "--no-plots"]) == 0
-    assert "| 1 | state.normalize=true | 1 |" in capsys.readouterr().out
+    assert "| 1 | a1_normalize | 1 |" in capsys.readouterr().out  # a first row: its name
 
 
 def test_best_evaluation_error_is_the_selected_evaluations_position_error() -> None:

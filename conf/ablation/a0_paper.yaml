@@ -11,7 +11,6 @@ defaults:
 ablation:
   step: 0
   name: a0_paper
-  change: the paper's proposed method (experiment=paper_proposed), 100k steps
 trainer:
   total_steps: 100000
   eval_interval: 10000

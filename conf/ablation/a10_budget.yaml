@@ -7,7 +7,6 @@ defaults:
 ablation:
   step: 10
   name: a10_budget
-  change: trainer.total_steps=150000 trainer.eval_interval=5000
 trainer:
   total_steps: 150000
   eval_interval: 5000

@@ -9,6 +9,5 @@ defaults:
 ablation:
   step: 11
   name: a11_long_episodes
-  change: env.max_episode_steps=800
 env:
   max_episode_steps: 800

@@ -6,6 +6,5 @@ defaults:
 ablation:
   step: 1
   name: a1_normalize
-  change: state.normalize=true
 state:
   normalize: true

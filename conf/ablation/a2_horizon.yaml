@@ -6,7 +6,6 @@ defaults:
 ablation:
   step: 2
   name: a2_horizon
-  change: agent.gamma=0.99 agent.tau=0.005
 agent:
   gamma: 0.99
   tau: 0.005

@@ -8,4 +8,3 @@ defaults:
 ablation:
   step: 3
   name: a3_shaped
-  change: reward=shaped termination=pose_reached

@@ -8,6 +8,5 @@ defaults:
 ablation:
   step: 4
   name: a4_goal_obstacles
-  change: state=goal_obstacles (normalised)
 state:
   normalize: true

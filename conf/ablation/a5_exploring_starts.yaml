@@ -7,6 +7,5 @@ defaults:
 ablation:
   step: 5
   name: a5_exploring_starts
-  change: env.random_start_prob=0.5
 env:
   random_start_prob: 0.5

@@ -7,6 +7,5 @@ defaults:
 ablation:
   step: 6
   name: a6_td3
-  change: agent=td3 agent.actor_lr=1e-3
 agent:
   actor_lr: 1.0e-3

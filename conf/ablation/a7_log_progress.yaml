@@ -7,7 +7,6 @@ defaults:
 ablation:
   step: 7
   name: a7_log_progress
-  change: reward.k_logd=2 reward.k_logtheta=1
 reward:
   k_logd: 2.0
   k_logtheta: 1.0

@@ -7,7 +7,6 @@ defaults:
 ablation:
   step: 8
   name: a8_fine_state
-  change: state.fine_position_scale=0.2 state.fine_orientation_scale_deg=10
 state:
   fine_position_scale: 0.2
   fine_orientation_scale_deg: 10.0

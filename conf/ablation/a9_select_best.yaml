@@ -7,6 +7,5 @@ defaults:
 ablation:
   step: 9
   name: a9_select_best
-  change: trainer.final_policy=best
 trainer:
   final_policy: best

@@ -1,9 +1,11 @@
 """The ablation table (``--format ablation``): one row per step of ``conf/ablation/``.
 
-Every run of an ablation step carries ``ablation: {step, name, change}`` in its
-``.hydra/config.yaml`` (the step's option sets it), so rows come from the runs' own configs,
-not from folder names. Per step: n runs (failed and missing runs count in n: they are neither
-successes nor collision-free), final position and orientation error over the successful runs
+Every run of an ablation step carries ``ablation: {step, name}`` in its ``.hydra/config.yaml``
+(the step's option sets it), so rows come from the runs' own configs, not from folder names.
+Each row's *change* is computed, not written down: :func:`change_label` of the differences
+between the resolved configs of the row and the previous row (:func:`step_configs`). Per
+step: n runs (failed and missing runs count in n: they are neither successes nor
+collision-free), final position and orientation error over the successful runs
 (mean with the 95% bootstrap CI of :func:`omniexp.report.stats.summarize`), success and
 collision-free counts, the env steps and wall time to the first successful greedy evaluation,
 the wall time per run, and the change of the mean position error against the previous step.
@@ -14,6 +16,8 @@ combination of them (a *family*) is written.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -21,9 +25,10 @@ import pandas as pd
 from omniexp.report.load import ReportError
 from omniexp.report.stats import summarize
 from omniexp.report.tables import fmt, markdown_table
+from omniexp.runfiles import RUNTIME_KEYS
 from omniexp.train.selection import selection_score
 
-STEP, NAME, CHANGE = "cfg.ablation.step", "cfg.ablation.name", "cfg.ablation.change"
+STEP, NAME = "cfg.ablation.step", "cfg.ablation.name"
 #: The override that selects a step (left out of the family label).
 OVERRIDE = "ablation"
 #: Columns of ``ablation.csv`` (and of the frame :func:`ablation_table` returns).
@@ -53,6 +58,105 @@ COLUMNS = (
     "wall_time_s_median",
 )
 NONE = "—"  # no seed ever succeeded
+#: Config keys that describe the run, not the step: the seed and the ablation metadata.
+NOT_A_CHANGE = ("seed", "ablation")
+_ABSENT = object()
+TARGET = "._target_"
+
+
+def _describes_the_step(key: str) -> bool:
+    return key not in RUNTIME_KEYS and key.split(".")[0] not in NOT_A_CHANGE
+
+
+def _show(value: Any) -> str:
+    """A value as a Hydra override writes it."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if value is None:
+        return "null"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, tuple | list):
+        return "[" + ",".join(_show(v) for v in value) + "]"
+    return str(value)
+
+
+def change_label(previous: Mapping[str, Any], current: Mapping[str, Any]) -> str:
+    """What ``current`` changes against ``previous`` (flattened configs, ``{"a.b": value}``),
+    in override syntax, sorted by key; ``""`` if nothing.
+
+    - ``key=value`` for a changed value, ``+key=value`` / ``~key`` for an added / removed one;
+    - an object whose ``_target_`` changed is ``node=Class`` (``agent=TD3``), and objects added
+      to or removed from a collection are ``parent[+name,-name]``
+      (``termination.rules[+pose_reached,-distance_increase]``); keys that exist on one side
+      only because of such a swap (the new class's arguments, the new option's coefficients
+      in the same top-level group) are not listed;
+    - an object's argument that changes exactly as a plain option does (an interpolation such
+      as ``${reward.k_logd}``) is listed once, as the option.
+
+    The seed, the ablation metadata and :data:`omniexp.runfiles.RUNTIME_KEYS` are ignored.
+    """
+    prev = {k: v for k, v in previous.items() if _describes_the_step(k)}
+    cur = {k: v for k, v in current.items() if _describes_the_step(k)}
+    diff = [k for k in sorted(prev.keys() | cur.keys()) if not _same(prev, cur, k)]
+    objects = {k[: -len(TARGET)] for k in prev.keys() | cur.keys() if k.endswith(TARGET)}
+    swapped = sorted(p for p in objects if not _same(prev, cur, p + TARGET))
+    rebuilt_groups = {p.split(".")[0] for p in swapped}
+
+    def in_object(key: str, among: Any) -> bool:
+        return any(key.startswith(p + ".") for p in among)
+
+    plain = [(prev.get(k, _ABSENT), cur.get(k, _ABSENT)) for k in diff if not in_object(k, objects)]
+    tokens: dict[str, str] = {}
+    collections: dict[str, list[str]] = {}
+    for node in swapped:
+        if node + TARGET in prev and node + TARGET in cur:
+            tokens[node] = f"{node}={str(cur[node + TARGET]).rsplit('.', 1)[-1]}"
+        else:
+            parent, _, name = node.rpartition(".")
+            collections.setdefault(parent, []).append(("+" if node + TARGET in cur else "-") + name)
+    for parent, names in collections.items():
+        tokens[parent] = f"{parent}[{','.join(sorted(names))}]"
+    for key in diff:
+        one_sided = (key in prev) != (key in cur)
+        if one_sided and (in_object(key, swapped) or key.split(".")[0] in rebuilt_groups):
+            continue  # part of a swap
+        if in_object(key, swapped) and key.endswith(TARGET):
+            continue
+        change = (prev.get(key, _ABSENT), cur.get(key, _ABSENT))
+        if in_object(key, objects) and any(_pair_equal(change, p) for p in plain):
+            continue  # an argument copying a listed option
+        if key not in cur:
+            tokens[key] = f"~{key}"
+        else:
+            tokens[key] = ("+" if key not in prev else "") + f"{key}={_show(cur[key])}"
+    return " ".join(tokens[k] for k in sorted(tokens))
+
+
+def _same(a: Mapping[str, Any], b: Mapping[str, Any], key: str) -> bool:
+    return _pair_equal((a.get(key, _ABSENT),), (b.get(key, _ABSENT),))
+
+
+def _pair_equal(x: tuple[Any, ...], y: tuple[Any, ...]) -> bool:
+    return len(x) == len(y) and all(
+        u is v or (u is not _ABSENT and v is not _ABSENT and bool(u == v))
+        for u, v in zip(x, y, strict=True)
+    )
+
+
+def step_configs(runs: pd.DataFrame) -> dict[str, Any]:
+    """The flattened config the runs of one step share: every ``cfg.*`` key with one value in
+    all of them (keys that vary between the runs, e.g. the seed, left out)."""
+    shared: dict[str, Any] = {}
+    for column in (c for c in runs.columns if c.startswith("cfg.")):
+        values = [v for v in runs[column] if not _missing(v)]
+        if len(values) == len(runs) and all(_pair_equal((v,), (values[0],)) for v in values):
+            shared[column.removeprefix("cfg.")] = values[0]
+    return shared
+
+
+def _missing(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
 
 
 def steps_of(runs: pd.DataFrame) -> pd.Series:
@@ -162,7 +266,9 @@ def ablation_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -
     )
     stats = summary.set_index(["family", "ablation_step", "metric"])
     rows = []
+    configs: dict[tuple[str, int], dict[str, Any]] = {}
     for (family, step), frame in runs.groupby(["family", "ablation_step"], sort=True):
+        configs[(family, int(step))] = step_configs(frame)
         ok = ok_runs.loc[ok_runs.index.intersection(frame.index)]
         first = pd.Series(
             [
@@ -181,7 +287,7 @@ def ablation_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -
             "family": family,
             "step": int(step),
             "name": _join(frame[NAME]) if NAME in frame else "",
-            "change": _join(frame[CHANGE]) if CHANGE in frame else "",
+            "change": "",  # below, against the previous row
             "n": len(frame),
             "ok": len(ok),
             "failed": int((frame["status"] == "failed").sum()),
@@ -209,6 +315,15 @@ def ablation_table(runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -
         rows.append(row)
     table = pd.DataFrame(rows, columns=[c for c in COLUMNS if c != "position_error_delta"])
     table = table.sort_values(["family", "step"], kind="stable", ignore_index=True)
+    previous: dict[str, Any] | None = None
+    for i, (family, step, name) in enumerate(
+        table[["family", "step", "name"]].itertuples(index=False)
+    ):
+        first = i == 0 or table["family"].iloc[i - 1] != family
+        current = configs[(family, int(step))]
+        label = name if first or previous is None else change_label(previous, current)
+        table.loc[i, "change"] = label
+        previous = current
     delta = table.groupby("family", sort=False)["position_error_mean"].diff()
     table.insert(COLUMNS.index("position_error_delta"), "position_error_delta", delta)
     return table
@@ -289,7 +404,10 @@ def ablation_markdown(table: pd.DataFrame) -> str:
         )
         parts.append(f"{title}\n\n{markdown_table(cells)}\n\n{note}")
     parts.append(
-        "Each step adds one change to the previous one (conf/ablation/). n counts every run "
+        "Each step adds one change to the previous one (conf/ablation/); the change column is "
+        "computed from the runs' resolved configs against the previous row's (an object "
+        "swapped is node=Class, objects added to / removed from a collection parent[+a,-b]; "
+        "the first row shows its step's name). n counts every run "
         "of the step; failed and missing runs are neither successes nor collision-free and "
         "have no error. Errors: the final greedy evaluation of the successful runs, mean over "
         "seeds with a 95% percentile bootstrap CI. First success: the first greedy evaluation "

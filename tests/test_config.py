@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from conftest import CONF, TINY, sweep_jobs
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
@@ -239,6 +240,15 @@ def test_presets_set_the_paper_methods() -> None:
     assert previous.reward.terms.orientation is None
     assert previous.reward.terms.orientation_change is None
     assert composed("experiment=empty_map").env.obstacles.count == 0
+
+
+@pytest.mark.parametrize("method", ["paper_proposed", "paper_previous"])
+def test_experiment_paper_presets_are_aliases_of_the_methods(method: str) -> None:
+    """``experiment=paper_*`` (the documented one-run commands) compose exactly what
+    ``method=paper_*`` does; the alias file holds nothing but that choice."""
+    assert composed(f"experiment={method}") == composed(f"method={method}")
+    alias = yaml.safe_load((Path(CONF) / "experiment" / f"{method}.yaml").read_text())
+    assert alias == {"defaults": [{"override /method": method}]}
 
 
 def test_smoke_preset_matches_the_tiny_test_budget() -> None:

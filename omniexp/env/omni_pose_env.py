@@ -114,7 +114,13 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``distance`` (R6)           | -k6 * d, k6 = 3                                          |
     | (``ProgressReward``)        | k * (d_prev - gamma * d); not in the paper or a preset   |
 
-    The default (no ``rewards`` given) is R1-R6 with Table 4's values.
+    The default (no ``rewards`` given) is R1-R6 with Table 4's values. ``reward=shaped`` (not
+    the paper; omniexp/env/shaping.py) keeps ``collision``, ``out_of_map`` (r1 = r2 = -100),
+    ``orientation``, ``orientation_change`` and ``distance`` with small coefficients, drops
+    ``target_region`` and adds ``progress`` (``PoseProgress``: k_d (d_prev - d) + k_theta
+    (abs(e_prev) - abs(e)), e the orientation error), ``log_progress`` (``LogPoseProgress``:
+    the same in log(error + eps)) and ``pose_reached`` (``PoseReachedBonus``: ``bonus`` on a
+    step ending within ``position_tol`` [m] and ``orientation_tol_deg``).
 
     ## Starting state
 
@@ -135,8 +141,9 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``target_region``                | d <= d0 (the previous method)            | terminated |
     | ``distance_increase``            | d grows, d <= d0 having been reached     | terminated |
     |                                  | earlier in the episode (the paper)       |            |
-    | (``PoseReached``)                | d and abs(orientation error) within      | terminated |
-    |                                  | tolerances; not in a preset              |            |
+    | ``pose_reached``                 | d and abs(orientation error) within      | terminated |
+    |                                  | tolerances (``termination=pose_reached``, |            |
+    |                                  | not the paper)                           |            |
     | ``env.max_episode_steps``        | the step count reaches it, no rule fired | truncated  |
 
     The default (no ``terminations`` given) is collision, out_of_map, distance_increase.

@@ -212,6 +212,19 @@ REPRODUCE = [
     ("ablation", "omniexp.run", ["ablation=glob(a*,exclude=[a9*,a10*,a11*])", "seed=range(2,5)"]),
     ("select_best", "omniexp.run", ["ablation=a9_select_best", "seed=range(0,10)"]),
     ("budget", "omniexp.run", ["ablation=a10_budget", "seed=range(0,10)"]),
+    # step 10 (500-step episodes) on layouts 100-119, seed 0: the "step 10" comparisons of the
+    # layout tables and of the random-start table
+    (
+        "budget_layouts",
+        "omniexp.run",
+        ["ablation=a10_budget", "seed=0", "env.obstacles.layout_seed=range(100,120)"],
+    ),
+    # "The first (2026-12-14) configuration without obstacles": ablation step 6 on the empty map
+    (
+        "empty_first",
+        "omniexp.run",
+        ["ablation=a6_td3", "env=empty", "trainer.total_steps=50000", "seed=range(0,10)"],
+    ),
     # under the evaluation protocol (test episodes from random starts, held-out layouts):
     # experiment=best and its any-start variant on the paper's map, the any-pose policy with
     # and without the obstacle curriculum
@@ -235,6 +248,18 @@ REPRODUCE = [
 ]
 #: Sweeps that share a folder with another one (name -> folder under multirun/reproduce).
 SWEEP_FOLDER = {"best": "ablation", "select_best": "ablation", "budget": "ablation"}
+#: docs/results.md "The selected policies from random start poses", one row each: (row, folder
+#: under multirun/reproduce, glob of its run folders), run as ``nox -s reproduce -- robustness``
+#: after the sweeps (``python -m omniexp.robustness <runs> --starts 20``).
+ROBUSTNESS = [
+    ("best, layout 0, seeds 0-9", "ablation", "ablation=a11_long_episodes/seed=*"),
+    ("best, layouts 126-135", "best_layouts", "*layout_seed=1[23][0-9]/seed=0"),
+    ("best, layouts 100-109", "best_layouts", "*layout_seed=10[0-9]/seed=0"),
+    ("best, layouts 110-119", "best_layouts", "*layout_seed=11[0-9]/seed=0"),
+    ("step 10, layout 0, seeds 0-9", "ablation", "ablation=a10_budget/seed=*"),
+    ("step 10, layouts 100-109", "budget_layouts", "*layout_seed=10[0-9]/seed=0"),
+    ("step 10, layouts 110-119", "budget_layouts", "*layout_seed=11[0-9]/seed=0"),
+]
 
 
 @nox.session(python=PYTHON)
@@ -243,8 +268,9 @@ def reproduce(session: nox.Session) -> None:
     layout and on 30 other layouts, the ablation, the reference-controller floor, and their
     reports.
 
-    Long (about four hours on 2 cores; DDPG sweeps train as populations). ``nox -s reproduce --
-    table5 best`` runs only the named sweeps; finished jobs are skipped on a re-run.
+    Long (about five hours on 2 cores; DDPG sweeps train as populations). ``nox -s reproduce --
+    table5 best`` runs only the named sweeps (``robustness``: the random-start rows over the
+    sweeps' folders); finished jobs are skipped on a re-run.
     """
     install(session)
     wanted = set(session.posargs)
@@ -269,3 +295,12 @@ def reproduce(session: nox.Session) -> None:
         fmt = ["--format", "paper"] if name.startswith("table") else []
         fmt = ["--format", "ablation"] if sweep_dir.name == "ablation" else fmt
         session.run("python", "-m", "omniexp.report", str(sweep_dir), *fmt)
+    if wanted and "robustness" not in wanted:
+        return
+    for row, folder, pattern in ROBUSTNESS:
+        runs = sorted(str(p) for p in (root / folder).glob(pattern))
+        if not runs:
+            session.warn(f"robustness, {row}: no runs under {root / folder}/{pattern}; skipped")
+            continue
+        session.log(f"robustness, {row}")
+        session.run("python", "-m", "omniexp.robustness", *runs, "--starts", "20")

@@ -5,13 +5,14 @@ session)."""
 from __future__ import annotations
 
 import importlib.util
+from pathlib import PurePosixPath
 from types import ModuleType
 
 import pytest
 from conftest import CONF, ROOT, sweep_jobs
 from hydra import compose, initialize_config_dir
 
-from omniexp.config import validate
+from omniexp.config import job_dir, validate
 from omniexp.runfiles import flatten_config
 
 
@@ -86,3 +87,28 @@ def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, fo
             assert key in ADDED_OFF and now[key] == ADDED_OFF[key], key
         else:
             assert now.get(key) == then[key], key
+
+
+def test_robustness_rows_find_their_runs() -> None:
+    """Each random-start row's glob matches exactly the job folders of the sweeps written to
+    its folder (Hydra's ``override_dirname``: sorted overrides but the seed)."""
+    folders: dict[str, set[str]] = {}
+    for name, _, overrides in NOXFILE.REPRODUCE:
+        for job in sweep_jobs(overrides):
+            seed = next((o.split("=")[1] for o in job if o.startswith("seed=")), "0")
+            rest = ",".join(sorted(o for o in job if not o.startswith("seed=")))
+            folders.setdefault(NOXFILE.SWEEP_FOLDER.get(name, name), set()).add(job_dir(rest, seed))
+    expected = {
+        "best, layout 0, seeds 0-9": 10,
+        "best, layouts 126-135": 10,
+        "best, layouts 100-109": 10,
+        "best, layouts 110-119": 10,
+        "step 10, layout 0, seeds 0-9": 10,
+        "step 10, layouts 100-109": 10,
+        "step 10, layouts 110-119": 10,
+    }
+    found = {
+        row: len([f for f in folders[folder] if PurePosixPath(f).match(pattern)])
+        for row, folder, pattern in NOXFILE.ROBUSTNESS
+    }
+    assert found == expected

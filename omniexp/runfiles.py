@@ -80,14 +80,20 @@ def flatten_config(node: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix[:-1]: tuple(node) if isinstance(node, list) else node}
 
 
+#: Labels that older runs' configs carry and the code no longer reads (the ablation steps'
+#: ``change:`` strings, now computed by the report): never a difference.
+RETIRED_KEYS = frozenset({"ablation.change"})
+
+
 def config_differences(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:
-    """``key: stored -> current`` for every leaf that differs, :data:`RUNTIME_KEYS` aside;
-    sorted by key."""
+    """``key: stored -> current`` for every leaf that differs, :data:`RUNTIME_KEYS` and
+    :data:`RETIRED_KEYS` aside; sorted by key."""
     a, b = flatten_config(stored), flatten_config(current)
+    ignored = RUNTIME_KEYS | RETIRED_KEYS
     return [
         f"{key}: {a.get(key, '<absent>')!r} -> {b.get(key, '<absent>')!r}"
         for key in sorted(a.keys() | b.keys())
-        if key not in RUNTIME_KEYS and a.get(key, "<absent>") != b.get(key, "<absent>")
+        if key not in ignored and a.get(key, "<absent>") != b.get(key, "<absent>")
     ]
 
 

@@ -210,6 +210,16 @@ def test_resume_may_add_the_target_actor_as_a_candidate_and_records_it(
     check_launch(cfg, run_dir)  # the recorded config is the new one
 
 
+def test_a_run_whose_config_has_a_retired_ablation_label_still_resumes() -> None:
+    """Ablation runs stored ``ablation.change`` before the report computed the labels."""
+    from omniexp.rundir import resume_differences
+
+    current = {"ablation": {"step": 3, "name": "a3_shaped"}, "seed": 0}
+    stored = {"ablation": {"step": 3, "name": "a3_shaped", "change": "reward=shaped"}, "seed": 0}
+    assert resume_differences(stored, current) == []
+    assert resume_differences({**stored, "seed": 1}, current) == ["seed: 1 -> 0"]
+
+
 def test_resume_into_an_empty_folder_says_there_is_nothing_to_resume(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -84,4 +84,8 @@ def test_wheel_runs_from_any_folder(tmp_path: Path) -> None:
     assert f"+git.{head[:12]}" in metrics["code_version"]
     ok(run(bin_dir / "omniexp-report", "run", cwd=work))
     assert (work / "run" / "report" / "summary.md").is_file()
+    ok(run(bin_dir / "omniexp-evaluate", "run", "--episodes", "2", cwd=work))
+    assert json.loads((work / "run" / "evaluation.json").read_text())["summary"]["episodes"] == 2
+    ok(run(bin_dir / "omniexp-index", "run", "--db", "run/index.sqlite", cwd=work))
+    assert (work / "run" / "index.sqlite").is_file()
     assert sorted(p.name for p in work.iterdir()) == ["run"]  # nothing else written to the cwd

@@ -16,10 +16,10 @@ from omegaconf import DictConfig
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from test_speed_equivalence import make_batch, tensors
 
-from omniexp.agents.ddpg import DDPG
+from omniexp.agents.ddpg import DDPG, TD3
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.population.launcher import check_settings, plan, population_key
-from omniexp.population.learner import PopulationDDPG, _lr_runs
+from omniexp.population.learner import PopulationDDPG, PopulationTD3, _lr_runs
 from omniexp.population.member import build_member
 from omniexp.population.trainer import PopulationTrainer
 from omniexp.run import code_version
@@ -93,6 +93,86 @@ def test_stacked_learner_is_exact_for_other_sizes_and_activations(
         assert all(torch.equal(a[k], b[k]) for k in a)
 
 
+def _seeded_generators(n: int) -> tuple[list[torch.Tensor], list[torch.Generator]]:
+    """Member k's torch RNG state (seed 50 + k) as a state for torch's global RNG and as a
+    generator holding the same state."""
+    states, gens = [], []
+    for k in range(n):
+        states.append(torch.Generator().manual_seed(50 + k).get_state())
+        gens.append(torch.Generator())
+        gens[-1].set_state(states[-1])
+    return states, gens
+
+
+@pytest.mark.parametrize(
+    ("size", "activation", "batch", "kwargs"),
+    [
+        (3, "tanh", 64, {"target_update_interval": 2}),
+        (2, "relu", 50, {}),  # (K, 50, 3) buffers are padded, not contiguous
+        (1, "tanh", 64, {"policy_delay": 3}),
+        (2, "elu", 64, {"n_critics": 1, "noise_clip": 0.1}),
+        (2, "tanh", 64, {"policy_noise": 0.0}),  # no smoothing: no generator, no draw
+    ],
+)
+def test_td3_population_matches_single_agents_bit_for_bit(
+    size: int, activation: str, batch: int, kwargs: dict[str, Any]
+) -> None:
+    """Twin critics (the min in the target), target-policy smoothing noise, policy delay and
+    delayed target updates: every member's statistics, targets, greedy actions, weights, Adam
+    moments and torch RNG state equal its single run's (which draws its smoothing noise from
+    torch's global RNG); members differ in their learning rates."""
+    lrs = [(1e-4, 1e-3), (1e-4, 1e-3), (3e-4, 2e-3)]
+
+    def agent(k: int) -> TD3:
+        torch.manual_seed(200 + k)
+        a_lr, c_lr = lrs[k]
+        return TD3(3, 3, activation=activation, actor_lr=a_lr, critic_lr=c_lr, **kwargs)
+
+    singles = [agent(k) for k in range(size)]
+    states, gens = _seeded_generators(size)
+    smoothing = kwargs.get("policy_noise", 0.2) > 0
+    population = PopulationTD3([agent(k) for k in range(size)], gens if smoothing else None)
+    rngs = [np.random.default_rng(k) for k in range(size)]
+
+    def single(k: int, fn: Callable[[], Any]) -> Any:
+        """``fn()`` with torch's global RNG in member k's state."""
+        torch.set_rng_state(states[k])
+        out = fn()
+        states[k] = torch.get_rng_state()
+        return out
+
+    saw_actor_update = saw_critic_only = False
+    for step in range(7):
+        batches = [make_batch(r, size=batch) for r in rngs]
+        if step % 3 == 0:
+            y = population.target(batches)
+            for k, (a, b) in enumerate(zip(singles, batches, strict=True)):
+                assert torch.equal(y[k], single(k, lambda a=a, b=b: a.target(b))), k
+        stats = population.update(batches)
+        want = [
+            single(k, lambda a=a, b=b: a.update(b))
+            for k, (a, b) in enumerate(zip(singles, batches, strict=True))
+        ]
+        assert stats == want, step
+        saw_actor_update |= "actor_loss" in want[0]
+        saw_critic_only |= "actor_loss" not in want[0]
+        obs = rngs[0].uniform(0, 10, (size, 3)).astype(np.float32)
+        np.testing.assert_array_equal(
+            population.act(obs), np.stack([a.act(o) for a, o in zip(singles, obs, strict=True)])
+        )
+    assert saw_actor_update and (saw_critic_only or kwargs.get("policy_delay", 2) == 1)
+    for k, (s, member) in enumerate(zip(singles, population.agents, strict=True)):
+        a, b = tensors(s), tensors(member)
+        assert all(torch.equal(a[key], b[key]) for key in a), [
+            key for key in a if not torch.equal(a[key], b[key])
+        ]
+        assert member.updates == s.updates == 7
+        assert member.flat_adam("actor").steps == s.flat_adam("actor").steps
+        assert torch.equal(gens[k].get_state(), states[k])  # the same number of draws
+    if smoothing:
+        assert not torch.equal(states[0], _seeded_generators(1)[0][0])  # it did draw
+
+
 def test_population_samples_what_the_replay_buffer_samples() -> None:
     population = PopulationDDPG([DDPG(3, 3) for _ in range(3)])
     buffers = []
@@ -123,6 +203,15 @@ def test_population_refuses_incompatible_agents() -> None:
         PopulationDDPG([DDPG(3, 3, backend="autograd")])
     with pytest.raises(ValueError, match="network shape"):
         PopulationDDPG([DDPG(3, 3), DDPG(3, 3, actor_hidden=(16,))])
+    gens = _seeded_generators(2)[1]
+    with pytest.raises(ValueError, match=r"agent\.policy_delay"):
+        PopulationTD3([TD3(3, 3), TD3(3, 3, policy_delay=3)], gens)
+    with pytest.raises(ValueError, match=r"agent\.n_critics"):
+        PopulationTD3([TD3(3, 3), DDPG(3, 3)], gens)
+    with pytest.raises(ValueError, match=r"one torch\.Generator per member"):
+        PopulationTD3([TD3(3, 3), TD3(3, 3)])
+    with pytest.raises(ValueError, match="caps_temporal"):
+        PopulationTD3([TD3(3, 3, caps_temporal=0.1)], gens[:1])
 
 
 def test_lr_runs_and_plan() -> None:
@@ -146,8 +235,26 @@ def test_population_key(compose_cfg: Callable[..., DictConfig]) -> None:
     for varied in ("seed=3", "reward.k3=20", "agent.critic_lr=0.002", "agent.noise.sigma0=0.3"):
         assert population_key(compose_cfg(varied)) == base, varied
     assert population_key(compose_cfg("trainer.total_steps=10")) != base
-    assert population_key(compose_cfg("agent=td3")) is None
+    td3 = population_key(compose_cfg("agent=td3"))
+    assert td3 is not None and td3 != base  # TD3 jobs group, apart from DDPG jobs
+    best = population_key(compose_cfg("experiment=best", "seed=0"))
+    assert best is not None
+    assert population_key(compose_cfg("experiment=best", "seed=7", "agent.critic_lr=0.002")) == best
+    assert population_key(compose_cfg("experiment=best", "agent.policy_delay=3")) != best
+    # what a population cannot do runs as single jobs
     assert population_key(compose_cfg("trainer.resume=true")) is None
+    assert population_key(compose_cfg("agent=td3", "agent.backend=autograd")) is None
+    assert population_key(compose_cfg("experiment=best", "agent.caps_temporal=0.1")) is None
+    assert population_key(compose_cfg("agent.caps_spatial=0.1")) is None
+
+
+def test_a_td3_sweep_is_planned_as_populations(compose_cfg: Callable[..., DictConfig]) -> None:
+    """``-m experiment=best seed=0..5`` (TD3): populations; a CAPS job beside them runs alone."""
+    cfgs = [compose_cfg("experiment=best", f"seed={s}") for s in range(6)]
+    cfgs.append(compose_cfg("experiment=best", "seed=0", "agent.caps_temporal=0.1"))
+    keys = [population_key(c) for c in cfgs]
+    tasks = plan(keys, [(1e-4, 1e-3)] * len(cfgs), size=16, processes=2)
+    assert sorted(tasks) == [[0, 1, 2], [3, 4, 5], [6]]
 
 
 def test_launcher_settings_are_checked() -> None:
@@ -186,18 +293,40 @@ def assert_same_state(a: Any, b: Any, path: str = "") -> None:
         assert a == b, path
 
 
+#: Per agent: the preset and, per member, what differs (seeds, reward coefficients, learning
+#: rates, exploration noise). ``experiment=best`` is TD3 (twin critics, smoothing noise from
+#: torch's RNG, policy delay 2, final_policy=best), with tiny budgets.
+POPULATIONS = {
+    "ddpg": (
+        ["trainer.eval_images=true"],
+        [
+            ["seed=0"],
+            ["seed=1", "reward.k3=20"],
+            ["seed=2", "agent.critic_lr=0.002", "agent.noise.sigma0=0.3"],
+        ],
+    ),
+    "td3_best": (
+        ["experiment=best", "trainer.eval_episodes=2", "trainer.test_episodes=2"],
+        [
+            ["seed=0"],
+            ["seed=1", "agent.actor_lr=0.0003"],
+            ["seed=2", "agent.critic_lr=0.002", "agent.noise.sigma0=0.3"],
+        ],
+    ),
+}
+
+
 @pytest.mark.slow
+@pytest.mark.parametrize("agent", list(POPULATIONS))
 def test_members_write_what_their_single_runs_write(
-    compose_cfg: Callable[..., DictConfig], tmp_path: Path
+    compose_cfg: Callable[..., DictConfig], tmp_path: Path, agent: str
 ) -> None:
     """Seeds, reward coefficients and learning rates differ; every member's directory holds the
-    same numbers as the single run of its config (timings aside)."""
-    variants = [
-        ["seed=0"],
-        ["seed=1", "reward.k3=20"],
-        ["seed=2", "agent.critic_lr=0.002", "agent.noise.sigma0=0.3"],
-    ]
-    cfgs = [compose_cfg(*TINY, "trainer.eval_images=true", *v) for v in variants]
+    same numbers as the single run of its config (timings aside): metrics, evaluations, TensorBoard
+    scalars and the last checkpoint bit for bit (its torch RNG state too: a TD3 member drew its
+    smoothing noise exactly as its single run did)."""
+    preset, variants = POPULATIONS[agent]
+    cfgs = [compose_cfg(*preset, *TINY, *v) for v in variants]
     members = []
     for i, cfg in enumerate(cfgs):
         (tmp_path / f"single{i}").mkdir()
@@ -255,8 +384,8 @@ def test_a_diverging_member_fails_alone(
 
 @pytest.mark.slow
 def test_sweep_with_population_launcher(tmp_path: Path) -> None:
-    """An ordinary -m sweep: the DDPG jobs train as populations (in worker processes), the
-    TD3 jobs run one by one as usual; a job with a bad value fails alone, recorded in its
+    """An ordinary -m sweep: the DDPG jobs and the TD3 jobs train as populations (in worker
+    processes; DDPG and TD3 never in one); a job with a bad value fails alone, recorded in its
     status.json; every other job directory is complete."""
     sweep = tmp_path / "sweep"
     proc = run_cli(
@@ -271,7 +400,11 @@ def test_sweep_with_population_launcher(tmp_path: Path) -> None:
         cwd=tmp_path,
     )
     assert proc.returncode != 0  # failed jobs make the sweep fail at the end
-    assert "8 jobs as 2 populations and 4 single jobs" in proc.stdout + proc.stderr
+    log = proc.stdout + proc.stderr
+    assert "8 jobs as 4 populations and 0 single jobs" in log
+    planned = [line for line in log.splitlines() if "(population of 2)" in line]
+    for agent in ("ddpg", "td3"):  # two populations of two per agent
+        assert sum(f"agent={agent}" in line for line in planned) == 4, log
     statuses = {p.parent: json.loads(p.read_text()) for p in sorted(sweep.glob("**/status.json"))}
     assert len(statuses) == 8
     failed = {d for d, s in statuses.items() if s["status"] == "failed"}

@@ -178,6 +178,7 @@ class TD3:
             )
         self.policy_noise, self.noise_clip = policy_noise, noise_clip
         self.policy_delay = int(policy_delay)
+        self.n_critics = int(n_critics)
         self.gamma, self.tau = float(gamma), float(tau)
         # in critic updates
         self.target_update_interval = self.policy_delay * int(target_update_interval)

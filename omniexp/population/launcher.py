@@ -3,9 +3,10 @@
 An ordinary ``-m`` sweep's jobs are grouped by :func:`population_key`: jobs whose configs
 agree in everything but :data:`VARYING` (seed, env, reward, termination, exploration noise,
 learning rates) train together as one population of at most ``population_size`` members
-(:class:`~omniexp.population.trainer.PopulationTrainer`); every other job (TD3, the autograd
-backend, ``trainer.resume``, a job already done under ``trainer.skip_done``, or a group of
-one) runs as usual through Hydra's ``run_job``. Populations and single jobs are spread over
+(:class:`~omniexp.population.trainer.PopulationTrainer`; DDPG and TD3 alike); every other
+job (:func:`population_key`'s ``None``: the autograd backend, CAPS terms, ``trainer.resume``,
+a job already done under ``trainer.skip_done``; or a group of one) runs as usual through
+Hydra's ``run_job``. Populations and single jobs are spread over
 ``processes`` forked worker processes (one per core; 1 = in this process).
 
 Each member still goes through ``run_job`` for its directory, ``.hydra/`` files and job log,
@@ -50,7 +51,8 @@ VARYING = (
     "trainer.progress",
     "trainer.skip_done",
 )
-DDPG_TARGET = "omniexp.agents.ddpg.DDPG"
+#: The agents a population trains (``agent._target_``).
+POPULATION_AGENTS = ("omniexp.agents.ddpg.DDPG", "omniexp.agents.ddpg.TD3")
 
 
 def _job_dir(config: DictConfig) -> Path:
@@ -67,8 +69,10 @@ def _done(config: DictConfig) -> bool:
 
 def population_key(config: DictConfig) -> str | None:
     """Equal strings for sweep jobs that can train in one population; ``None`` for a job that
-    runs alone. ``config`` is a job's sweep config (with its ``hydra`` node, current in
-    HydraConfig)."""
+    runs alone: an agent other than DDPG / TD3, the autograd backend, CAPS terms
+    (``agent.caps_temporal`` / ``caps_spatial`` > 0), ``trainer.resume``, or a job already
+    done under ``trainer.skip_done``. ``config`` is a job's sweep config (with its ``hydra``
+    node, current in HydraConfig)."""
     task: dict[str, Any] = {
         str(k): OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v
         for k, v in config.items()
@@ -76,7 +80,9 @@ def population_key(config: DictConfig) -> str | None:
     }
     agent: dict[str, Any] = task.get("agent") or {}
     trainer: dict[str, Any] = task.get("trainer") or {}
-    if agent.get("_target_") != DDPG_TARGET or agent.get("backend", "manual") != "manual":
+    if agent.get("_target_") not in POPULATION_AGENTS or agent.get("backend", "manual") != "manual":
+        return None
+    if agent.get("caps_temporal") or agent.get("caps_spatial"):
         return None
     if trainer.get("resume") or (trainer.get("skip_done") and _done(config)):
         return None

@@ -21,7 +21,7 @@ from typing import Any, cast
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from omniexp.agents.ddpg import DDPG
+from omniexp.agents.ddpg import TD3
 from omniexp.atomic import write_json
 from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, validate
@@ -43,7 +43,11 @@ from omniexp.train.trainer import Trainer
 class Member:
     """A built run: its config (``container`` is resolved once, while its Hydra config is
     current), directory, trainer and TensorBoard logger, and the global RNG states a single
-    run would have (its checkpoints record them)."""
+    run would have (its checkpoints record them): ``rng_states`` (torch's, python's) as
+    built and as of the last :meth:`own_rng`; torch's lives on in ``torch_rng``, the
+    generator the population's learner draws this member's TD3 smoothing noise from (the
+    single run draws it from torch's global RNG, and nothing else draws from that after the
+    networks' initialisation)."""
 
     cfg: DictConfig
     container: dict[str, Any]
@@ -56,6 +60,11 @@ class Member:
     error_traceback: str | None = None
     metrics: dict[str, Any] = field(default_factory=dict)
     lock: RunLock | None = None  # held from build_member until finish or fail
+    torch_rng: torch.Generator = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.torch_rng = torch.Generator()
+        self.torch_rng.set_state(self.rng_states[0])
 
     @property
     def active(self) -> bool:
@@ -65,12 +74,13 @@ class Member:
     def own_rng(self) -> Iterator[None]:
         """Make torch's and python's global RNGs this member's while the block runs."""
         saved = torch.get_rng_state(), random.getstate()
-        torch.set_rng_state(self.rng_states[0])
+        torch.set_rng_state(self.torch_rng.get_state())
         random.setstate(self.rng_states[1])
         try:
             yield
         finally:
-            self.rng_states = torch.get_rng_state(), random.getstate()
+            self.torch_rng.set_state(torch.get_rng_state())
+            self.rng_states = self.torch_rng.get_state(), random.getstate()
             torch.set_rng_state(saved[0])
             random.setstate(saved[1])
 
@@ -143,8 +153,10 @@ def _build(cfg: DictConfig, run_dir: Path, started: float, lock: RunLock) -> Mem
     seed_everything(seed)
     trainer = make_trainer(cfg, run_dir)
     env, agent = trainer.env, trainer.agent
-    if type(agent) is not DDPG or agent.backend != "manual":
-        raise ConfigError("agent: a population trains DDPG with backend manual only")
+    if not isinstance(agent, TD3) or agent.backend != "manual" or agent.smoothing:
+        raise ConfigError(
+            "agent: a population trains DDPG / TD3 with backend manual and no CAPS terms only"
+        )
     container = cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True))
     write_resolved_config(run_dir, cfg)
     write_json(run_dir / "layout.json", layout_record(cfg, env))

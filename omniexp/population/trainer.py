@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from omniexp.agents.ddpg import NonFiniteError
-from omniexp.population.learner import PopulationDDPG
+from omniexp.population.learner import PopulationTD3
 from omniexp.population.member import Member
 from omniexp.train.trainer import StepRate, TrainerSettings
 
@@ -56,7 +56,9 @@ class PopulationTrainer:
     def __init__(self, members: Sequence[Member]) -> None:
         self.members = list(members)
         self.s = _settings(self.members)  # members[0]'s; every member's must stay equal
-        self.learner = PopulationDDPG([m.trainer.agent for m in self.members])
+        self.learner = PopulationTD3(
+            [m.trainer.agent for m in self.members], [m.torch_rng for m in self.members]
+        )
         self.step = 0
 
     def _active(self) -> list[tuple[int, Member]]:

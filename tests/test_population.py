@@ -313,6 +313,15 @@ POPULATIONS = {
             ["seed=2", "agent.critic_lr=0.002", "agent.noise.sigma0=0.3"],
         ],
     ),
+    "td3_her": (  # hindsight relabelling: each member its own relabelled transitions
+        [
+            "experiment=best",
+            "agent.her.goals=2",
+            "trainer.eval_episodes=2",
+            "trainer.test_episodes=2",
+        ],
+        [["seed=0"], ["seed=1", "agent.critic_lr=0.002"]],
+    ),
 }
 
 

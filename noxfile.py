@@ -243,7 +243,8 @@ def reproduce(session: nox.Session) -> None:
     layout and on 30 other layouts, the ablation, the reference-controller floor, and their
     reports.
 
-    Long (about four hours on 2 cores; DDPG sweeps train as populations). ``nox -s reproduce --
+    Long (about four hours on 2 cores, measured when only the DDPG sweeps trained as
+    populations; DDPG and TD3 sweeps now both do). ``nox -s reproduce --
     table5 best`` runs only the named sweeps; finished jobs are skipped on a re-run.
     """
     install(session)

@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from omniexp.agents.ddpg import DDPG
+from omniexp.agents.ddpg import DDPG, TD3
 from omniexp.agents.noise import make_noise
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.env.omni_pose_env import OmniPoseEnv
@@ -80,9 +80,11 @@ class Timer:
         return {"wall": n / self.wall, "cpu": n / max(self.cpu, 1e-9)}
 
 
-def make_agent(backend: str) -> DDPG:
+def make_agent(backend: str, agent: str = "ddpg") -> TD3:
+    """The paper's DDPG, or TD3 (``agent="td3"``: its defaults, twin critics, smoothing noise
+    0.2 clipped at 0.5, policy delay 2) with the same networks and hyperparameters."""
     p = PAPER
-    return DDPG(
+    return (DDPG if agent == "ddpg" else TD3)(
         OBS_DIM,
         ACT_DIM,
         actor_hidden=p["hidden"],
@@ -99,7 +101,7 @@ def make_agent(backend: str) -> DDPG:
 Rates = dict[str, float]
 
 
-def make_trainer(backend: str, seed: int, run_dir: str) -> Trainer:
+def make_trainer(backend: str, seed: int, run_dir: str, agent: str = "ddpg") -> Trainer:
     """omniexp's Trainer on the paper's setup, ``learning_starts`` steps budgeted (the
     warm-up); raise ``trainer.s.total_steps`` to go on. Its greedy evaluation runs on a 1-step
     eval env (SB3 does no such work), TensorBoard logging stays on (log_interval 250)."""
@@ -119,7 +121,7 @@ def make_trainer(backend: str, seed: int, run_dir: str) -> Trainer:
     return Trainer(
         env=OmniPoseEnv(),
         eval_env=OmniPoseEnv(max_episode_steps=1),
-        agent=make_agent(backend),
+        agent=make_agent(backend, agent),
         buffer=ReplayBuffer(PAPER["buffer_size"], OBS_DIM, ACT_DIM),
         noise=make_noise("gaussian", ACT_DIM, PAPER["noise_sigma"], 0.995, "episode", 0.0),
         settings=settings,
@@ -128,13 +130,13 @@ def make_trainer(backend: str, seed: int, run_dir: str) -> Trainer:
     )
 
 
-def omniexp_variant(backend: str) -> Callable[[int, int], Rates]:
-    """omniexp's Trainer with the ``backend`` learner; the learning phase is timed around
-    ``Trainer.train``."""
+def omniexp_variant(backend: str, agent: str = "ddpg") -> Callable[[int, int], Rates]:
+    """omniexp's Trainer with the ``backend`` learner (DDPG, or ``agent="td3"``); the
+    learning phase is timed around ``Trainer.train``."""
 
     def run(steps: int, seed: int) -> Rates:
         with tempfile.TemporaryDirectory() as tmp:
-            trainer = make_trainer(backend, seed, tmp)
+            trainer = make_trainer(backend, seed, tmp, agent)
             logger = RunLogger(Path(tmp) / "tb")
             try:
                 trainer.train(logger)  # the random-action warm-up, not timed
@@ -148,16 +150,17 @@ def omniexp_variant(backend: str) -> Callable[[int, int], Rates]:
     return run
 
 
-def _population_worker(args: tuple[int, int, int]) -> dict[str, float]:
-    """One process: a population of ``size`` members (seeds ``seed``..) for ``steps``
-    learning steps after the untimed warm-up; returns its wall and CPU seconds."""
-    size, steps, seed = args
+def _population_worker(args: tuple[int, int, int, str]) -> dict[str, float]:
+    """One process: a population of ``size`` members (seeds ``seed``..; ``agent`` ddpg or
+    td3) for ``steps`` learning steps after the untimed warm-up; returns its wall and CPU
+    seconds."""
+    size, steps, seed, agent = args
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         members = []
         for k in range(size):
             run_dir = Path(tmp) / str(k)
-            trainer = make_trainer("manual", seed + k, str(run_dir))
+            trainer = make_trainer("manual", seed + k, str(run_dir), agent)
             members.append(
                 Member(
                     cfg=OmegaConf.create({}),
@@ -182,13 +185,16 @@ def _population_worker(args: tuple[int, int, int]) -> dict[str, float]:
     return {"wall": t.wall, "cpu": t.cpu}
 
 
-def population_variant(size: int, processes: int) -> Callable[[int, int], Rates]:
-    """``processes`` forked processes, each training a population of ``size`` agents (one
-    batched update per step for all, each agent its own env, noise and buffer), started
-    together; agent-steps per wall second (slowest process) and per CPU second."""
+def population_variant(
+    size: int, processes: int, agent: str = "ddpg"
+) -> Callable[[int, int], Rates]:
+    """``processes`` forked processes, each training a population of ``size`` agents (DDPG,
+    or ``agent="td3"``; one batched update per step for all, each agent its own env, noise
+    and buffer), started together; agent-steps per wall second (slowest process) and per CPU
+    second."""
 
     def run(steps: int, seed: int) -> Rates:
-        args = [(size, steps, 1000 * seed + size * p) for p in range(processes)]
+        args = [(size, steps, 1000 * seed + size * p, agent) for p in range(processes)]
         with multiprocessing.get_context("fork").Pool(processes) as pool:
             times = pool.map(_population_worker, args)
         n = size * processes * steps
@@ -245,7 +251,11 @@ VARIANTS: dict[str, Callable[[int, int], Rates]] = {
     "omniexp_autograd": omniexp_variant("autograd"),
     "sb3": sb3_run,
     "population": population_variant(8, 2),
+    "omniexp_td3": omniexp_variant("manual", "td3"),
+    "population_td3": population_variant(8, 2, "td3"),
 }
+#: The population variants, by the agent they train.
+POPULATION_AGENTS = {"population": "ddpg", "population_td3": "td3"}
 
 # -- components ----------------------------------------------------------------------------
 
@@ -363,8 +373,8 @@ def _memory_probe(args: tuple[str, int]) -> dict[str, float]:
     torch.set_num_threads(1)
     warnings.filterwarnings("ignore")
     tracemalloc.start()
-    if name == "population":
-        _population_worker((size, 300, 0))
+    if name in POPULATION_AGENTS:
+        _population_worker((size, 300, 0, POPULATION_AGENTS[name]))
     else:
         VARIANTS[name](300, 0)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -392,7 +402,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parser.parse_args(argv)
     if args.population_size < 1 or args.processes < 1:
         parser.error("--population-size and --processes: must be >= 1")
-    VARIANTS["population"] = population_variant(args.population_size, args.processes)
+    for name, agent in POPULATION_AGENTS.items():
+        VARIANTS[name] = population_variant(args.population_size, args.processes, agent)
     names = [v for v in args.variants.split(",") if v]
     unknown = sorted(set(names) - set(VARIANTS))
     if unknown or args.rounds < 1 or args.steps < 1:

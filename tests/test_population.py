@@ -107,7 +107,7 @@ def _seeded_generators(n: int) -> tuple[list[torch.Tensor], list[torch.Generator
 @pytest.mark.parametrize(
     ("size", "activation", "batch", "kwargs"),
     [
-        (3, "tanh", 64, {"target_update_interval": 2}),
+        (3, "tanh", 64, {"target_update_interval": 2, "grad_clip": 0.5}),
         (2, "relu", 50, {}),  # (K, 50, 3) buffers are padded, not contiguous
         (1, "tanh", 64, {"policy_delay": 3}),
         (2, "elu", 64, {"n_critics": 1, "noise_clip": 0.1}),

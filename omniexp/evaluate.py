@@ -1,7 +1,7 @@
 """The test protocol from outside a run.
 
 ``python -m omniexp.evaluate RUN_DIR... [--policy best|last|last_target] [--episodes N]
-[--layouts A:B] [--seed S] [--controller reference] [--out PATH]``
+[--layouts A:B] [--seed S] [--controller reference] [--episodes-from RUN] [--out PATH]``
 
 ``python -m omniexp.evaluate [RUN_DIR | CONFIG.yaml] --sb3 MODEL.zip [...]``
 
@@ -11,6 +11,9 @@ noise) on a set of test episodes (omniexp/env/tasks.py):
 - by default the run's own test set: its task distribution, ``trainer.test_episodes``
   episodes drawn with ``trainer.test_seed``, so the run's ``metrics.json`` ``test_*`` figures
   are reproduced;
+- ``--episodes-from RUN``: another run's (or config YAML's) test set, in its env (map,
+  obstacles, task, step limit), e.g. an ``any_pose`` policy on the paper's map; written to
+  ``evaluation_on_<that run>.json``;
 - ``--layouts A:B``: ``--episodes`` episodes spread evenly over the random-layout
   generator's layouts ``A`` .. ``B-1``, with random free starts and targets drawn from
   ``--seed``.
@@ -194,6 +197,22 @@ def _load_config(source: Path) -> DictConfig:
     return cfg
 
 
+#: ``trainer`` keys that define a run's test episodes and what "within goal" means.
+PROTOCOL_KEYS = ("test_episodes", "test_seed", "goal_position_tol", "goal_orientation_tol_deg")
+
+
+def with_episodes_of(cfg: DictConfig, source: DictConfig) -> DictConfig:
+    """``cfg`` (a policy's run) on ``source``'s episodes: ``source``'s whole ``env`` group (map,
+    obstacles, start, target, task distribution, step limit) and its test-set keys
+    (:data:`PROTOCOL_KEYS`); the policy's state, action, reward and termination stay."""
+    merged = cfg.copy()
+    merged.env = source.env
+    for key in PROTOCOL_KEYS:
+        if key in source.trainer:
+            merged.trainer[key] = source.trainer[key]
+    return merged
+
+
 def _layouts(text: str | None) -> tuple[int, int] | None:
     if text is None:
         return None
@@ -214,11 +233,15 @@ def evaluate_run(
     seed: int | None,
     controller: str | None,
     sb3: Path | None = None,
+    episodes_from: Path | None = None,
 ) -> dict[str, Any]:
     """One run's evaluation record: what was evaluated on which episodes, the summary and
     the episodes. ``sb3``: that SB3 model on ``run_dir``'s episodes (a run folder or a
-    config YAML); a peer folder's own model without."""
+    config YAML); a peer folder's own model without. ``episodes_from``: the episodes of that
+    run folder or config instead (:func:`with_episodes_of`)."""
     cfg = _load_config(run_dir)
+    if episodes_from is not None:
+        cfg = with_episodes_of(cfg, _load_config(episodes_from))
     if sb3 is None and controller is None and is_peer_folder(run_dir):
         sb3 = run_dir / PEER_MODEL
     if sb3 is not None and policy_name is not None:
@@ -266,6 +289,7 @@ def evaluate_run(
         "seed": draw_seed,
         "layouts": list(layouts) if layouts else None,
         "task": OmegaConf.to_container(cfg.env.task) if "task" in cfg.env else None,
+        "episodes_from": str(episodes_from) if episodes_from is not None else None,
         "tolerance": {"position": tol.position, "orientation_deg": tol.orientation_deg},
         "summary": summary,
         "episodes": rows,
@@ -273,9 +297,18 @@ def evaluate_run(
 
 
 def _out_path(
-    run_dir: Path, out: Path | None, several: bool, controller: str | None, model: str | None
+    run_dir: Path,
+    out: Path | None,
+    several: bool,
+    controller: str | None,
+    model: str | None,
+    episodes_from: Path | None = None,
 ) -> Path:
     name = "evaluation_reference.json" if controller == "reference" else "evaluation.json"
+    if episodes_from is not None:  # never the run's own evaluation file
+        parts = episodes_from.resolve().parts
+        where = parts[-3:-1] if episodes_from.is_file() else parts[-2:]
+        name = name.replace(".json", f"_on_{'_'.join(where)}.json")
     if out is None:  # an SB3 model's evaluation lands beside the model
         return Path(model).parent / name if model else run_dir / name
     if several or out.is_dir():
@@ -306,6 +339,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controller", help="reference: the classical controller instead")
     parser.add_argument("--out", type=Path, help="output file (one run) or folder")
     parser.add_argument("--sb3", type=Path, help="an SB3 model (.zip) on the given episodes")
+    parser.add_argument(
+        "--episodes-from",
+        type=Path,
+        help="a run folder or config YAML: its test episodes (env and test set) instead",
+    )
     args = parser.parse_args(argv)
     try:
         if args.policy is not None and args.policy not in POLICIES:
@@ -329,6 +367,10 @@ def main(argv: list[str] | None = None) -> int:
             args.run_dirs = args.run_dirs or [args.sb3.parent]
         if not args.run_dirs:
             raise ConfigError("give a run folder (or --sb3 MODEL.zip)")
+        if args.episodes_from is not None:
+            if args.sb3 is not None:
+                raise ConfigError("--episodes-from: not with --sb3 (the model's goal env)")
+            _load_config(args.episodes_from)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -340,9 +382,13 @@ def main(argv: list[str] | None = None) -> int:
     for run_dir in args.run_dirs:
         try:
             record = evaluate_run(
-                run_dir, args.policy, args.episodes, layouts, args.seed, args.controller, args.sb3
-            )
-            path = _out_path(run_dir, args.out, several, args.controller, record.get("model"))
+                run_dir, args.policy, args.episodes, layouts, args.seed, args.controller,
+                args.sb3, args.episodes_from,
+            )  # fmt: skip
+            path = _out_path(
+                run_dir, args.out, several, args.controller, record.get("model"),
+                args.episodes_from,
+            )  # fmt: skip
             tmp = path.with_name(f".{path.name}.tmp")
             tmp.write_text(json.dumps(record, indent=1) + "\n")
             tmp.replace(path)

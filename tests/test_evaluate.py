@@ -86,6 +86,7 @@ def test_layouts_spread_the_episodes_evenly(run: tuple[Path, dict], tmp_path: Pa
         (["--policy", "worst"], "error: --policy: must be one of best, last, last_target"),
         (["--episodes", "0"], "error: --episodes: must be >= 1"),
         (["--controller", "pid"], "error: --controller: must be reference"),
+        (["--episodes-from", "/nonexistent"], "error: /nonexistent: no resolved_config.yaml"),
     ],
 )
 def test_bad_arguments_are_one_line_errors(
@@ -94,3 +95,28 @@ def test_bad_arguments_are_one_line_errors(
     assert main([str(run[0]), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_episodes_from_another_run_are_its_test_set_in_its_env(
+    run: tuple[Path, dict], tmp_path: Path
+) -> None:
+    """A policy judged on another run's test episodes (e.g. an any-pose policy on the paper's
+    map): that run's tasks, env and tolerance; the policy run's own files stay as they were."""
+    run_dir, _ = run
+    other = tmp_path / "paper_map"
+    run_tiny(other, "env.task.start=random", "trainer.test_episodes=7", "trainer.test_seed=11")
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    assert main([str(run_dir), "--episodes-from", str(other)]) == 0
+    new = [p for p in run_dir.iterdir() if p.is_file() and p.name not in before]
+    assert len(new) == 1, new
+    [written] = new
+    assert written.name == f"evaluation_on_{tmp_path.name}_paper_map.json"
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.name in before} == before
+    record = json.loads(written.read_text())
+    own = [json.loads(r) for r in (other / "test_episodes.jsonl").read_text().splitlines()]
+    keys = ("layout_seed", "start", "target")
+    assert [[e[k] for k in keys] for e in record["episodes"]] == [[e[k] for k in keys] for e in own]
+    assert record["episodes_from"] == str(other) and record["summary"]["episodes"] == 7
+    # the reference controller on the same episodes, into its own file
+    assert main([str(run_dir), "--episodes-from", str(other), "--controller", "reference"]) == 0
+    assert (run_dir / f"evaluation_reference_on_{tmp_path.name}_paper_map.json").is_file()

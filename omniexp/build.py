@@ -216,7 +216,7 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
         total_steps=int(t.total_steps),
         learning_starts=int(a.learning_starts),
         batch_size=int(a.batch_size),
-        updates_per_step=int(t.updates_per_step),
+        updates_per_step=float(t.updates_per_step),
         eval_interval=int(t.eval_interval),
         checkpoint_interval=int(t.checkpoint_interval),
         log_interval=int(t.log_interval),
@@ -259,14 +259,22 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
     from omniexp.train.hindsight import Hindsight
     from omniexp.train.trainer import Trainer
 
+    num_envs = int(cfg.env.get("num_envs", 1))
     env = make_env(cfg)
     eval_env = make_env(cfg, evaluation=True)
     obs_dim = int(env.observation_space.shape[0])  # type: ignore[index]
     act_dim = int(env.action_space.shape[0])  # type: ignore[index]
     settings = make_settings(cfg)
+    goals, strategy = int(cfg.agent.her.goals), str(cfg.agent.her.strategy)
+    train_env: OmniPoseEnv | OmniPoseVectorEnv = env
     try:
+        hindsight = [Hindsight(env, goals, strategy)]
+        if num_envs != 1:  # N robots, each with its own episode recorder
+            vec = make_vector_env(cfg, num_envs)
+            hindsight = [Hindsight(r, goals, strategy, track_path=True) for r in vec.robots]
+            train_env = vec
         return Trainer(
-            env=env,
+            env=train_env,
             eval_env=eval_env,
             agent=make_agent(cfg, obs_dim, act_dim),
             buffer=make_buffer(cfg, obs_dim, act_dim),
@@ -275,7 +283,7 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
             run_dir=run_dir,
             seed=int(cfg.seed),
             protocol_env=make_env(cfg, evaluation=True),
-            hindsight=Hindsight(env, int(cfg.agent.her.goals), str(cfg.agent.her.strategy)),
+            hindsight=hindsight,
         )
     except (TaskError, ValueError) as exc:
         if isinstance(exc, ConfigError):

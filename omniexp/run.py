@@ -86,7 +86,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     seed = int(cfg.seed)
     seed_everything(seed)
     trainer = make_trainer(cfg, run_dir)
-    env = trainer.env
+    env = trainer.robot_env()  # robot 0 of N: its map for layout.json
     resumed = bool(cfg.trainer.resume) and trainer.try_resume()
     # Everything is built, checked and loaded: only now touch the run directory.
     write_json(run_dir / "layout.json", layout_record(cfg, env))

@@ -70,6 +70,10 @@ def read_resolved_config(run_dir: Path) -> dict[str, Any] | None:
     return {str(k): v for k, v in data.items()} if isinstance(data, dict) else None
 
 
+#: Keys added after runs were recorded without them, with the value those runs had.
+ADDED_KEYS: dict[str, Any] = {"env.num_envs": 1}
+
+
 def flatten_config(node: Any, prefix: str = "") -> dict[str, Any]:
     """A nested config dict as ``{"a.b.c": value}``, lists as tuples (hashable, comparable)."""
     if isinstance(node, dict):
@@ -84,6 +88,9 @@ def config_differences(stored: dict[str, Any], current: dict[str, Any]) -> list[
     """``key: stored -> current`` for every leaf that differs, :data:`RUNTIME_KEYS` aside;
     sorted by key."""
     a, b = flatten_config(stored), flatten_config(current)
+    for key, default in ADDED_KEYS.items():  # a run recorded before the key existed
+        a.setdefault(key, default)
+        b.setdefault(key, default)
     return [
         f"{key}: {a.get(key, '<absent>')!r} -> {b.get(key, '<absent>')!r}"
         for key in sorted(a.keys() | b.keys())

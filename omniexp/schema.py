@@ -63,6 +63,7 @@ class EnvConfig:
     d0: float = MISSING
     max_episode_steps: int = MISSING
     random_start_prob: float = 0.0  # exploring starts for training episodes (not the paper)
+    num_envs: int = 1  # robots trained at once (OmniPoseVectorEnv); steps count robot-steps
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
@@ -221,7 +222,7 @@ class TrainerConfig:
     """The training loop: budgets and intervals in env steps, and run-control switches."""
 
     total_steps: int = MISSING
-    updates_per_step: int = MISSING
+    updates_per_step: float = MISSING  # a ratio: 0.25 = one update per 4 env steps
     eval_interval: int = MISSING
     checkpoint_interval: int = MISSING
     log_interval: int = MISSING

@@ -11,6 +11,7 @@ target: [8.0, 7.2, 90.0]       # x [m], y [m], theta [deg]
 d0: 0.5                        # m, target-region radius (Table 4)
 max_episode_steps: 500         # truncation; the in-region bonus makes a step limit mandatory
 random_start_prob: 0.0         # exploring starts: share of training episodes from a random pose
+num_envs: 1                    # robots trained at once (a vector env); step counts are robot-steps
 kinematics:
   variant: paper               # paper: Eq. 1 as printed (R/3); exact: pseudo-inverse (2R/3)
   wheel_radius: 0.040          # m, R

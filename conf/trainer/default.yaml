@@ -2,7 +2,7 @@ defaults:
   - base_trainer
   - _self_
 total_steps: 50000             # env steps
-updates_per_step: 1
+updates_per_step: 1            # learner updates per env step, a ratio: 0.25 = one per 4 env steps
 eval_interval: 5000            # greedy evaluation every N env steps (0: only at the end)
 checkpoint_interval: 10000     # checkpoint every N env steps (0: only at the end)
 log_interval: 250

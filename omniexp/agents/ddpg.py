@@ -299,6 +299,19 @@ class TD3:
         with torch.no_grad():
             return self.actor(x)[0].numpy()
 
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy actions (N, act_dim) for observations (N, obs_dim), one forward pass; one
+        row gives :meth:`act`'s numbers."""
+        if isinstance(obs, np.ndarray) and obs.dtype == np.float32 and obs.flags.c_contiguous:
+            x = torch.from_numpy(obs)
+        else:
+            x = torch.as_tensor(np.ascontiguousarray(obs), dtype=torch.float32)
+        if self.backend == "manual":
+            with torch.inference_mode():
+                return self._k_actor.forward(x).numpy().copy()
+        with torch.no_grad():
+            return self.actor(x).numpy()
+
     def _smoothed(self, mu: torch.Tensor) -> torch.Tensor:
         """The target action mu'(s') (B, act_dim) with clipped Gaussian noise (torch's RNG),
         or ``mu`` itself, drawing nothing, when ``policy_noise`` is 0."""

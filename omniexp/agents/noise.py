@@ -48,8 +48,9 @@ class NoiseSchedule:
     def sigma(self) -> float:
         return max(self.sigma0 * self.decay**self.n, self.sigma_min)
 
-    def on_step(self) -> None:
-        self.steps += 1
+    def on_step(self, count: int = 1) -> None:
+        """``count`` env steps taken (N robots: N)."""
+        self.steps += count
 
     def on_episode_end(self) -> None:
         self.episodes += 1
@@ -65,8 +66,17 @@ class GaussianNoise:
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         return rng.normal(0.0, self.schedule.sigma, size=self.act_dim)
 
-    def reset(self) -> None:
-        """Called at episode start; Gaussian noise keeps no state."""
+    def sample_batch(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Noise (n, act_dim) for n robots: the draws of n :meth:`sample` calls, robot by
+        robot (one robot: :meth:`sample`'s numbers)."""
+        return rng.normal(0.0, self.schedule.sigma, size=(n, self.act_dim))
+
+    def set_robots(self, n: int) -> None:
+        """Keep per-robot state for ``n`` robots (before the first sample)."""
+
+    def reset(self, robot: int | None = None) -> None:
+        """Called at episode start (of ``robot``, or of every robot); Gaussian noise keeps no
+        state."""
 
     def state_dict(self) -> dict[str, Any]:
         return {"episodes": self.schedule.episodes, "steps": self.schedule.steps}
@@ -86,7 +96,7 @@ class OrnsteinUhlenbeckNoise(GaussianNoise):
         if not theta >= 0:
             raise ValueError(f"agent.noise.theta: must be >= 0, got {theta}")
         self.theta, self.dt = theta, dt
-        self.x = np.zeros(act_dim)
+        self.x = np.zeros(act_dim)  # (act_dim,); (N, act_dim) after set_robots(N > 1)
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         self.x = (
@@ -96,15 +106,34 @@ class OrnsteinUhlenbeckNoise(GaussianNoise):
         )
         return self.x.copy()
 
-    def reset(self) -> None:
-        self.x = np.zeros(self.act_dim)
+    def sample_batch(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Each robot's own process, stepped at once (elementwise: one robot's numbers are
+        :meth:`sample`'s)."""
+        x = self.x.reshape(n, self.act_dim)
+        x = (
+            x
+            - self.theta * x * self.dt
+            + self.schedule.sigma * np.sqrt(self.dt) * rng.normal(size=(n, self.act_dim))
+        )
+        self.x = x.reshape(self.x.shape)
+        return x.copy()
+
+    def set_robots(self, n: int) -> None:
+        self.x = np.zeros(self.act_dim) if n == 1 else np.zeros((n, self.act_dim))
+
+    def reset(self, robot: int | None = None) -> None:
+        if robot is None or self.x.ndim == 1:
+            self.x = np.zeros(self.x.shape)
+        else:
+            self.x = self.x.copy()
+            self.x[robot] = 0.0
 
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "x": self.x.copy()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
-        self.x = np.asarray(state["x"], dtype=float)
+        self.x = np.asarray(state["x"], dtype=float).reshape(self.x.shape)
 
 
 def make_noise(

@@ -62,6 +62,34 @@ class ReplayBuffer:
         self.position = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
+    def add_batch(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+    ) -> None:
+        """Store N transitions (leading axis N, in that order), as N calls of :meth:`add`
+        store them."""
+        n = len(rewards)
+        start = 0
+        if n > self.capacity:  # only the last ``capacity`` would survive
+            start = n - self.capacity
+        while start < n:
+            i = self.position
+            k = min(n - start, self.capacity - i)
+            rows = slice(i, i + k)
+            src = slice(start, start + k)
+            self.obs[rows] = obs[src]
+            self.actions[rows] = actions[src]
+            self.rewards[rows] = rewards[src]
+            self.next_obs[rows] = next_obs[src]
+            self.terminated[rows] = terminated[src]
+            self.position = (i + k) % self.capacity
+            self.size = min(self.size + k, self.capacity)
+            start += k
+
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         """Uniform sample of ``batch_size`` stored transitions (with replacement)."""
         idx = rng.integers(0, self.size, size=batch_size)

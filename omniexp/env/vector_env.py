@@ -258,6 +258,45 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         for robot in self.robots:
             robot.close()
 
+    # -- checkpointing -----------------------------------------------------------------
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue every robot's episode exactly (for checkpoints): each
+        robot's :meth:`OmniPoseEnv.get_state` (its RNG, task and episode count) and the batched
+        arrays. gymnasium's own ``np_random`` of the vector env is not kept: nothing draws
+        from it."""
+        return {
+            "num_envs": self.num_envs,
+            "robots": [robot.get_state() for robot in self.robots],
+            "pose": self._pose.copy(),
+            "target": self._target.copy(),
+            "distance": self._distance.copy(),
+            "steps": self._steps.copy(),
+            "region_entered": self._region_entered.copy(),
+            "obs": self._obs.copy(),
+            "autoreset": self._autoreset.copy(),
+            "started": self._started,
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`get_state`; a state of another number of robots raises
+        ValueError."""
+        n = self.num_envs
+        if int(state["num_envs"]) != n or len(state["robots"]) != n:
+            raise ValueError(f"env.num_envs: the state holds {state['num_envs']} robots, not {n}")
+        for i, (robot, robot_state) in enumerate(zip(self.robots, state["robots"], strict=True)):
+            robot.set_state(robot_state)
+            if robot.world is not self.worlds.worlds[i]:
+                self.worlds.set(i, robot.world)
+        self._pose = np.asarray(state["pose"], dtype=float).reshape(n, 3).copy()
+        self._target = np.asarray(state["target"], dtype=float).reshape(n, 3).copy()
+        self._distance = np.asarray(state["distance"], dtype=float).reshape(n).copy()
+        self._steps = np.asarray(state["steps"], dtype=np.int64).reshape(n).copy()
+        self._region_entered = np.asarray(state["region_entered"], dtype=bool).reshape(n).copy()
+        self._obs = np.asarray(state["obs"], dtype=np.float32).reshape(self._obs.shape).copy()
+        self._autoreset = np.asarray(state["autoreset"], dtype=bool).reshape(n).copy()
+        self._started = bool(state["started"])
+
     # -- robots ------------------------------------------------------------------------
 
     @property

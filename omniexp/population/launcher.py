@@ -80,6 +80,8 @@ def population_key(config: DictConfig) -> str | None:
         return None
     if trainer.get("resume") or (trainer.get("skip_done") and _done(config)):
         return None
+    if (task.get("env") or {}).get("num_envs", 1) != 1:  # N robots: the trainer's own batch
+        return None
     for dotted in VARYING:
         *parents, leaf = dotted.split(".")
         node: dict[str, Any] = task

@@ -138,11 +138,13 @@ def build_member(cfg: DictConfig, run_dir: Path) -> Member:
 
 def _build(cfg: DictConfig, run_dir: Path, started: float, lock: RunLock) -> Member:
     check_launch(cfg, run_dir, multirun=True)
+    if int(cfg.env.get("num_envs", 1)) != 1:
+        raise ConfigError("env.num_envs: a population member trains one robot; must be 1")
     torch.set_num_threads(int(cfg.trainer.torch_threads))
     seed = int(cfg.seed)
     seed_everything(seed)
     trainer = make_trainer(cfg, run_dir)
-    env, agent = trainer.env, trainer.agent
+    env, agent = trainer.robot_env(), trainer.agent
     if type(agent) is not DDPG or agent.backend != "manual":
         raise ConfigError("agent: a population trains DDPG with backend manual only")
     container = cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True))

@@ -81,7 +81,7 @@ class PopulationTrainer:
             for i, m in active:
                 out[i] = m.trainer.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
             return out
-        greedy = self.learner.act(np.stack([m.trainer.obs for m in self.members]))
+        greedy = self.learner.act(np.stack([m.trainer.obs[0] for m in self.members]))
         noise = np.zeros((len(self.members), act_dim))
         for i, m in active:
             noise[i] = m.trainer.noise.sample(m.trainer.rng)
@@ -91,14 +91,17 @@ class PopulationTrainer:
         return out
 
     def _learn(self, active: list[tuple[int, Member]]) -> None:
-        """``updates_per_step`` batched updates on every active member's own minibatch; a
-        failed member's row learns on an active member's rows (its numbers are no longer
-        used)."""
+        """The updates this step owes (``Trainer.updates_due``, the same for every member:
+        they share the settings and step in lockstep), batched, on every active member's own
+        minibatch; a failed member's row learns on an active member's rows (its numbers are no
+        longer used)."""
         is_active = {i for i, _ in active}
         buffers = [m.trainer.buffer if i in is_active else None for i, m in enumerate(self.members)]
         rngs = [m.trainer.rng for m in self.members]
         batch = self.s.batch_size
-        for _ in range(self.s.updates_per_step):
+        owed = [m.trainer.updates_due() for _, m in active]  # each member's carry advances
+        updates = owed[0]
+        for _ in range(updates):
             self.learner.sample(buffers, rngs, batch)
             stats = self.learner.update_sampled(batch)
             for i, m in active:
@@ -130,21 +133,21 @@ class PopulationTrainer:
             if not active:
                 break
             actions = self._actions(active)
-            ends: dict[int, dict[str, Any]] = {}
+            ends: dict[int, list[tuple[int, dict[str, Any]]]] = {}
             for i, m in active:
-                step = self._guard(m, m.trainer.env.step, actions[i])
+                step = self._guard(m, m.trainer.env_step, actions[i : i + 1])
                 if step is None:
                     continue
-                ended = m.trainer.record(actions[i], step)
-                if ended is not None:
+                ended = m.trainer.record(actions[i : i + 1], step)
+                if ended:
                     ends[i] = ended
             self.step += 1
             active = self._active()
             if active and active[0][1].trainer.learning_due():
                 self._learn(active)
             for i, m in self._active():
-                if i in ends:
-                    self._guard(m, m.trainer.end_episode, m.logger, ends[i])
+                for robot, info in ends.get(i, []):
+                    self._guard(m, m.trainer.end_episode, m.logger, info, robot)
             log_due = s.log_interval > 0 and self.step % s.log_interval == 0
             sps = rate.tick(self.step) if log_due else 0.0
             for _, m in self._active():

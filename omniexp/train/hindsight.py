@@ -36,9 +36,14 @@ class Hindsight:
             are read at :meth:`relabel` time, before the env is reset).
         goals: relabelled copies per transition (0: off).
         strategy: ``future`` (a pose reached at this step or later, uniformly) or ``final``.
+        track_path: record the poses from each step's ``info["pose"]`` instead of reading
+            ``env.path`` (a robot of :class:`~omniexp.env.vector_env.OmniPoseVectorEnv`:
+            its scalar env holds the episode's start, layout and RNG but is not stepped).
     """
 
-    def __init__(self, env: OmniPoseEnv, goals: int, strategy: str = "future") -> None:
+    def __init__(
+        self, env: OmniPoseEnv, goals: int, strategy: str = "future", track_path: bool = False
+    ) -> None:
         if goals < 0:
             raise ValueError(f"agent.her.goals: must be >= 0 (0 = off), got {goals}")
         if strategy not in STRATEGIES:
@@ -51,6 +56,8 @@ class Hindsight:
                 f"(state=goal_relative or goal_obstacles), got {type(env.state_def).__name__}"
             )
         self.env, self.goals, self.strategy = env, int(goals), strategy
+        self.track_path = bool(track_path)
+        self.poses: list[np.ndarray] = []  # track_path: the pose after each step
         self.actions: list[np.ndarray] = []
         self.flags: list[tuple[bool, bool]] = []  # (collided, out_of_map) per step
         self.wheels: list[np.ndarray] = []
@@ -66,6 +73,8 @@ class Hindsight:
             self.actions.append(np.array(action, dtype=np.float32))
             self.flags.append((bool(info["collision"]), bool(info["out_of_map"])))
             self.wheels.append(np.array(info["wheel_speeds"], dtype=float))
+            if self.track_path:
+                self.poses.append(np.array(info["pose"], dtype=float))
 
     def relabel(self, buffer: ReplayBuffer, rng: np.random.Generator) -> int:
         """Store the finished episode's relabelled transitions in ``buffer`` (call before the
@@ -75,6 +84,8 @@ class Hindsight:
             return 0
         env = self.env
         path = env.path  # (T + 1, 3): path[t] before step t + 1, path[t + 1] after
+        if self.track_path:  # the unstepped env's path is the episode's start pose
+            path = np.vstack([path[:1], *self.poses])
         steps = len(self.actions)
         if path.shape[0] != steps + 1:
             raise RuntimeError(f"hindsight: {steps} recorded steps, env path has {path.shape[0]}")
@@ -120,16 +131,20 @@ class Hindsight:
         )
 
     def clear(self) -> None:
-        self.actions, self.flags, self.wheels = [], [], []
+        self.actions, self.flags, self.wheels, self.poses = [], [], [], []
 
     def state_dict(self) -> dict[str, Any]:
-        return {
+        state = {
             "actions": [a.copy() for a in self.actions],
             "flags": np.array(self.flags, dtype=bool).reshape(-1, 2),
             "wheels": [w.copy() for w in self.wheels],
         }
+        if self.track_path:
+            state["poses"] = [p.copy() for p in self.poses]
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.actions = [np.asarray(a, dtype=np.float32) for a in state["actions"]]
         self.flags = [(bool(c), bool(o)) for c, o in np.asarray(state["flags"]).tolist()]
         self.wheels = [np.asarray(w, dtype=float) for w in state["wheels"]]
+        self.poses = [np.asarray(p, dtype=float) for p in state.get("poses", [])]

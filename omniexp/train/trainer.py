@@ -6,8 +6,9 @@ import copy
 import math
 import random
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.render import episode_figure
 from omniexp.env.rollout import EpisodeResult, Policy, run_episode
 from omniexp.env.tasks import episode_set
+from omniexp.env.vector_env import OmniPoseVectorEnv
 from omniexp.errors import TrainingInterrupted
 from omniexp.train.checkpoint import (
     CheckpointError,
@@ -43,13 +45,22 @@ CHECKPOINT_FORMAT = 2
 class TrainerSettings:
     """Loop settings (``trainer`` and parts of the ``agent`` config group).
 
+    Every count is in env steps (robot-steps): with N robots (``env.num_envs``) one
+    vector step takes N of them.
+
     Args:
-        total_steps: env step budget.
+        total_steps: env step budget (N robots: the run stops at the first multiple of N at
+            or above it).
         learning_starts: P, random-action steps before learning (Table 3: 500).
-        batch_size: M (64). updates_per_step: learner updates per env step (1).
+        batch_size: M (64).
+        updates_per_step: learner updates per env step, a ratio (1; 2: two per step; 0.25:
+            one per 4 env steps). The fraction left over carries to the next step, so N
+            robots do ``N * updates_per_step`` updates per vector step on average.
         eval_interval: greedy evaluation every this many env steps (0 = only at the end).
         checkpoint_interval: checkpoint every this many env steps (0 = only at the end).
-        log_interval: training scalars every this many env steps.
+        log_interval: training scalars every this many env steps. With N robots an interval
+            that is not a multiple of N fires at the vector step that crosses a multiple of
+            it (``step`` then says where it fired).
         progress: show a tqdm bar.
         eval_images: log the Figure-3 trajectory image at each evaluation.
         final_policy: ``last`` reports the policy at ``total_steps``; ``best`` reports the
@@ -63,7 +74,7 @@ class TrainerSettings:
     total_steps: int = 50_000
     learning_starts: int = 500
     batch_size: int = 64
-    updates_per_step: int = 1
+    updates_per_step: float = 1
     eval_interval: int = 5_000
     checkpoint_interval: int = 10_000
     log_interval: int = 250
@@ -93,13 +104,22 @@ class Trainer:
     ``eval_env`` (the configured start, target and layout), and with a ``protocol_env`` the
     validation set at every evaluation and the test set at the end (``val_*`` / ``test_*``).
 
+    ``env`` is one robot (:class:`OmniPoseEnv`) or N (``env.num_envs``: an
+    :class:`OmniPoseVectorEnv`, robot i reset with seed ``seed + i``). The step core works on
+    N robots either way: the actor acts on the (N, obs_dim) batch, each robot draws its own
+    noise (in robot order from the trainer's RNG), N transitions are stored per vector step
+    and each robot's episode ends on its own (its final transition keeps the real last
+    observation; then that robot alone is reset). One robot gives the numbers of the loop
+    before vector envs, bit for bit. ``updates_per_step`` is a ratio per env step (see
+    :class:`TrainerSettings`); every count and interval is in env steps.
+
     Use: ``try_resume()`` (optional), ``train(logger)`` -> final metrics, then
     ``finish(logger, config, metrics)`` writes HParams and the final checkpoint.
     """
 
     def __init__(
         self,
-        env: OmniPoseEnv,
+        env: OmniPoseEnv | OmniPoseVectorEnv,
         eval_env: OmniPoseEnv,
         agent: TD3,
         buffer: ReplayBuffer,
@@ -108,34 +128,56 @@ class Trainer:
         run_dir: str | Path,
         seed: int,
         protocol_env: OmniPoseEnv | None = None,
-        hindsight: Hindsight | None = None,
+        hindsight: Hindsight | Sequence[Hindsight] | None = None,
     ) -> None:
         if settings.batch_size > buffer.capacity:
             raise ValueError(
                 f"agent.batch_size: {settings.batch_size} exceeds "
                 f"agent.buffer_size={buffer.capacity}"
             )
+        ratio = settings.updates_per_step
+        if not (math.isfinite(ratio) and ratio >= 0):
+            raise ValueError(f"trainer.updates_per_step: must be a number >= 0, got {ratio}")
+        self._ratio = Fraction(str(ratio))  # 0.1 is 1/10: counted exactly, in integers
         self.env, self.eval_env, self.agent = env, eval_env, agent
+        self.vector = isinstance(env, OmniPoseVectorEnv)
+        self.num_envs = env.num_envs if isinstance(env, OmniPoseVectorEnv) else 1
+        space = env.single_action_space if isinstance(env, OmniPoseVectorEnv) else env.action_space
+        assert space.shape is not None
+        self.act_dim = int(space.shape[0])
         self.buffer, self.noise, self.s = buffer, noise, settings
+        noise.set_robots(self.num_envs)
         self.run_dir = Path(run_dir)
         self.ckpt_path = self.run_dir / "checkpoints" / "last.pt"
         self.seed = int(seed)
         self.rng = np.random.default_rng(seed)
         self.step = 0
+        self.update_carry = 0  # updates_per_step's remainder, in units of its denominator
         self.episode = 0
-        self.episode_return = 0.0
-        self.episode_terms: dict[str, float] = {}
+        self.episode_return = np.zeros(self.num_envs)  # per robot
+        self.episode_terms: dict[str, np.ndarray] = {}  # per reward term, per robot
         self.last_episode: dict[str, float] = {}
         self.last_eval: dict[str, Any] = {}
         self.last_path = np.zeros((0, 3))
         self.evaluations: list[dict[str, Any]] = []
         self.learner_stats: dict[str, float] = {}
-        self.obs = np.zeros(0)
+        self.obs = np.zeros((self.num_envs, 0), dtype=np.float32)  # (N, obs_dim)
         self.wall_time = 0.0
         self.best: dict[str, Any] | None = None  # {step, score, actor}: final_policy=best
         self.test_rows: list[dict[str, Any]] = []  # the test episodes of the shipped policy
         self.protocol_env = protocol_env
-        self.hindsight = hindsight or Hindsight(env, 0)
+        if hindsight is None:
+            hindsight = [Hindsight(self.robot_env(i), 0) for i in range(self.num_envs)]
+        elif isinstance(hindsight, Hindsight):
+            hindsight = [hindsight]
+        #: each robot's episode recorder (``agent.her``); ``hindsight`` is robot 0's
+        self.hindsights = list(hindsight)
+        if len(self.hindsights) != self.num_envs:
+            raise ValueError(
+                f"hindsight: need one recorder per robot ({self.num_envs}), "
+                f"got {len(self.hindsights)}"
+            )
+        self.hindsight = self.hindsights[0]
         self.validation, self.test = [], []
         if protocol_env is not None:
             dist, fixed = protocol_env.task_distribution, protocol_env.configured_task
@@ -156,10 +198,12 @@ class Trainer:
         """Everything needed to continue bit-for-bit: nets, optimisers, buffer, RNGs, env."""
         return {
             "format": CHECKPOINT_FORMAT,
+            "num_envs": self.num_envs,
             "step": self.step,
+            "update_carry": self.update_carry,
             "episode": self.episode,
-            "episode_return": self.episode_return,
-            "episode_terms": dict(self.episode_terms),
+            "episode_return": self.episode_return.copy(),
+            "episode_terms": {k: v.copy() for k, v in self.episode_terms.items()},
             "last_episode": dict(self.last_episode),
             "last_eval": dict(self.last_eval),
             "last_path": self.last_path.copy(),
@@ -173,6 +217,11 @@ class Trainer:
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
             "hindsight": self.hindsight.state_dict(),
+            **(
+                {"robot_hindsight": [h.state_dict() for h in self.hindsights[1:]]}
+                if self.num_envs > 1
+                else {}
+            ),
             "noise": self.noise.state_dict(),
             "env": self.env.get_state(),
             "rng": {
@@ -183,16 +232,23 @@ class Trainer:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        n = self.num_envs
+        if int(state.get("num_envs", 1)) != n:
+            raise ValueError(f"env.num_envs: the checkpoint has {state['num_envs']}, this run {n}")
         self.step = int(state["step"])
+        self.update_carry = int(state.get("update_carry", 0))
         self.episode = int(state["episode"])
-        self.episode_return = float(state["episode_return"])
-        self.episode_terms = dict(state["episode_terms"])
+        self.episode_return = np.asarray(state["episode_return"], dtype=float).reshape(n).copy()
+        self.episode_terms = {
+            k: np.asarray(v, dtype=float).reshape(n).copy()
+            for k, v in state["episode_terms"].items()
+        }
         self.last_episode = dict(state["last_episode"])
         self.last_eval = dict(state["last_eval"])
         self.last_path = np.asarray(state["last_path"], dtype=float)
         self.evaluations = list(state["evaluations"])
         self.learner_stats = dict(state["learner_stats"])
-        self.obs = np.asarray(state["obs"], dtype=np.float32)
+        self.obs = np.asarray(state["obs"], dtype=np.float32).reshape(n, -1).copy()
         self.wall_time = float(state["wall_time"])
         self.best = state.get("best")
         self.test_rows = list(state.get("test_rows", []))
@@ -201,6 +257,8 @@ class Trainer:
         self.buffer.load_state_dict(state["buffer"])
         if "hindsight" in state:
             self.hindsight.load_state_dict(state["hindsight"])
+        for h, h_state in zip(self.hindsights[1:], state.get("robot_hindsight", []), strict=True):
+            h.load_state_dict(h_state)
         self.noise.load_state_dict(state["noise"])
         self.env.set_state(state["env"])
         self.rng.bit_generator.state = state["rng"]["numpy"]
@@ -260,54 +318,106 @@ class Trainer:
         return "no checkpoint written yet"
 
     # -- the step core: what every training loop (single, population) does per env step ----
+    #
+    # One vector step of N robots (N = 1: a single env): select_action -> env_step -> record
+    # -> (learning_due: learn) -> end_episode per robot that ended -> after_step.
+
+    def robot_env(self, robot: int = 0) -> OmniPoseEnv:
+        """Robot ``robot``'s scalar env: the training env itself, or the vector env's robot
+        (its task, layout and RNG; a vector env does not step its pose)."""
+        if isinstance(self.env, OmniPoseVectorEnv):
+            return self.env.robots[robot]
+        return self.env
 
     def begin(self) -> None:
         """Before the first step of :meth:`train` (or of a population's loop): a fresh run's
         first reset; a run continued below ``total_steps`` is not finished any more."""
         if self.step == 0:
-            self.obs, _ = self.env.reset(seed=self.seed)
+            obs, _ = self.env.reset(seed=self.seed)
+            self.obs = obs if self.vector else obs[None]
             self.noise.reset()
         if self.step < self.s.total_steps:
             self.finished = False
 
     def select_action(self) -> np.ndarray:
-        """The exploring action (act_dim,) float32: uniform before ``learning_starts``, then
-        greedy + noise, clipped to [-1, 1]."""
-        shape = self.env.action_space.shape
-        assert shape is not None
+        """The exploring actions (N, act_dim) float32: uniform before ``learning_starts``,
+        then greedy (one forward pass on the (N, obs_dim) batch) + each robot's noise,
+        clipped to [-1, 1]."""
+        shape = (self.num_envs, self.act_dim)
         if self.step < self.s.learning_starts:
             return self.rng.uniform(-1.0, 1.0, size=shape).astype(np.float32)
-        action = self.agent.act(self.obs) + self.noise.sample(self.rng)
+        action = self.agent.act_batch(self.obs) + self.noise.sample_batch(self.rng, shape[0])
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
+    def env_step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every robot with ``actions`` (N, act_dim): next observations (N, obs_dim),
+        rewards, terminated, truncated (N,), and the env's info (a vector env's arrays, or
+        the single env's own info). An ended robot's observation is its real last one: the
+        vector env runs in ``NEXT_STEP`` autoreset mode and :meth:`end_episode` resets the
+        robot before the next step, so no step is spent on an automatic reset."""
+        if isinstance(self.env, OmniPoseVectorEnv):
+            return self.env.step(actions)
+        obs, reward, terminated, truncated, info = self.env.step(actions[0])
+        return obs[None], np.array([reward]), np.array([terminated]), np.array([truncated]), info
+
+    def robot_info(self, info: dict[str, Any], robot: int) -> dict[str, Any]:
+        """Robot ``robot``'s entries of a step's ``info`` (what the step core reads)."""
+        if not self.vector:
+            return info
+        keys = ("distance", "orientation_error_deg", "collision", "out_of_map")
+        out = {k: info[k][robot] for k in (*keys, "wheel_speeds", "pose")}
+        return out
+
     def record(
-        self, action: np.ndarray, step: tuple[np.ndarray, float, bool, bool, dict[str, Any]]
-    ) -> dict[str, Any] | None:
-        """Store one env step's transition and count it; returns its ``info`` if the episode
-        ended (call :meth:`end_episode` after learning), else ``None``."""
-        next_obs, reward, terminated, truncated, info = step
+        self,
+        actions: np.ndarray,
+        step: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]],
+    ) -> list[tuple[int, dict[str, Any]]]:
+        """Store one vector step's N transitions (:meth:`env_step`'s result for ``actions``)
+        and count them; returns (robot, its info) for each robot whose episode ended (call
+        :meth:`end_episode` for each after learning), in robot order."""
+        next_obs, rewards, terminated, truncated, info = step
         # Only a real termination masks the bootstrap; truncation is stored as non-terminal.
-        self.buffer.add(self.obs, action, reward, next_obs, terminated)
+        self.buffer.add_batch(self.obs, actions, rewards, next_obs, terminated)
         if self.hindsight.goals:  # no call per step when relabelling is off
-            self.hindsight.record(action, info)
+            for i, h in enumerate(self.hindsights):
+                h.record(actions[i], self.robot_info(info, i))
         self.obs = next_obs
-        self.step += 1
-        self.noise.schedule.on_step()
-        self.episode_return += reward
+        n = self.num_envs
+        self.step += n
+        self.noise.schedule.on_step(n)
+        self.episode_return += rewards
+        terms = self.episode_terms
         for name, value in info["reward_terms"].items():
-            self.episode_terms[name] = self.episode_terms.get(name, 0.0) + value
-        return info if terminated or truncated else None
+            if name not in terms:
+                terms[name] = np.zeros(n)
+            terms[name] += value
+        ended = terminated | truncated
+        if not ended.any():
+            return []
+        return [(i, self.robot_info(info, i)) for i in np.flatnonzero(ended).tolist()]
 
     def learning_due(self) -> bool:
         return self.step > self.s.learning_starts and len(self.buffer) >= self.s.batch_size
 
     def due(self, interval: int) -> bool:
-        return interval > 0 and self.step % interval == 0
+        """Whether the vector step just taken (N env steps, ending at ``step``) reached a
+        multiple of ``interval`` (N = 1: ``step % interval == 0``)."""
+        return interval > 0 and self.step // interval > (self.step - self.num_envs) // interval
+
+    def updates_due(self) -> int:
+        """The learner updates this vector step owes: ``updates_per_step`` per env step, the
+        fraction left over carried (in exact integers) to the next learning step."""
+        total = self.update_carry + self.num_envs * self._ratio.numerator
+        count, self.update_carry = divmod(total, self._ratio.denominator)
+        return count
 
     def learn(self) -> None:
-        """``updates_per_step`` updates on minibatches drawn with the trainer's RNG."""
+        """:meth:`updates_due` updates on minibatches drawn with the trainer's RNG."""
         try:
-            for _ in range(self.s.updates_per_step):
+            for _ in range(self.updates_due()):
                 self.learner_stats = self.agent.update(
                     self.buffer.sample(self.s.batch_size, self.rng)
                 )
@@ -364,18 +474,18 @@ class Trainer:
         )
         rate = StepRate(self.step)
         while self.step < self.s.total_steps:
-            action = self.select_action()
-            ended = self.record(action, self.env.step(action))
+            actions = self.select_action()
+            ended = self.record(actions, self.env_step(actions))
             if self.learning_due():
                 self.learn()
-            if ended is not None:
-                self.end_episode(logger, ended)
+            for robot, info in ended:
+                self.end_episode(logger, info, robot)
             log_due = self.due(self.s.log_interval)
             sps = rate.tick(self.step) if log_due else 0.0
             self.after_step(logger, sps, start)
             if log_due:
                 bar.set_postfix(self._postfix(sps), refresh=False)
-            bar.update(1)
+            bar.update(self.num_envs)
             if self.stop_requested:
                 self.wall_time = time.perf_counter() - start
                 self.save(logger)
@@ -405,26 +515,39 @@ class Trainer:
             post["ori_err"] = f"{self.last_eval['orientation_error_deg']:.1f}"
         return post
 
-    def end_episode(self, logger: RunLogger, info: dict[str, Any]) -> None:
-        """Store the episode's relabelled transitions (``agent.her``), log the finished
-        episode, advance the noise schedule, reset the env."""
-        self.hindsight.relabel(self.buffer, self.rng)
+    def end_episode(self, logger: RunLogger, info: dict[str, Any], robot: int = 0) -> None:
+        """Robot ``robot``'s episode ended (``info``: its entries of the last step's info):
+        store its relabelled transitions (``agent.her``), log the episode, advance the noise
+        schedule, reset that robot."""
+        self.hindsights[robot].relabel(self.buffer, self.rng)
         self.episode += 1
+        if isinstance(self.env, OmniPoseVectorEnv):
+            length = float(self.env.steps[robot])
+        else:
+            length = float(self.env.path.shape[0] - 1)
         self.last_episode = {
-            "return": self.episode_return,
-            "length": float(self.env.path.shape[0] - 1),
+            "return": float(self.episode_return[robot]),
+            "length": length,
             "final_position_error": float(info["distance"]),
             "orientation_error_deg": abs(float(info["orientation_error_deg"])),
             "collision": float(info["collision"]),
             "out_of_map": float(info["out_of_map"]),
         }
         logger.scalars({f"train/{k}": v for k, v in self.last_episode.items()}, self.step)
-        logger.scalars({f"reward/{k}": v for k, v in self.episode_terms.items()}, self.step)
+        terms = self.episode_terms
+        logger.scalars({f"reward/{k}": float(v[robot]) for k, v in terms.items()}, self.step)
         self.noise.schedule.on_episode_end()
-        self.noise.reset()
-        self.episode_return = 0.0
-        self.episode_terms = {}
-        self.obs, _ = self.env.reset()
+        self.noise.reset(robot)
+        self.episode_return[robot] = 0.0
+        for value in terms.values():
+            value[robot] = 0.0
+        if isinstance(self.env, OmniPoseVectorEnv):
+            mask = np.zeros(self.num_envs, dtype=bool)
+            mask[robot] = True
+            self.obs, _ = self.env.reset(options={"reset_mask": mask})
+        else:
+            obs, _ = self.env.reset()
+            self.obs = obs[None]
 
     def evaluate(self, logger: RunLogger) -> dict[str, Any]:
         """The paper's greedy episode on ``eval_env`` (deterministic env and policy: one

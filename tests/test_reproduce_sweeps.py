@@ -60,6 +60,7 @@ ADDED_OFF = {
     "agent.caps_sigma": 0.05,
     "trainer.overwrite": False,
     "env.task.obstacle_curriculum_episodes": 0,
+    "env.num_envs": 1,
 }
 #: Keys that change what a run prints or logs, not what it learns.
 COSMETIC = {"trainer.progress", "trainer.eval_images"}

@@ -335,3 +335,13 @@ def test_a_vector_trainer_exposes_its_robots_scalar_envs(tmp_path: Path) -> None
     assert isinstance(trainer.robot_env(2), OmniPoseEnv)
     assert trainer.robot_env(2) is trainer.env.robots[2]
     assert trainer.obs.shape[0] == 3
+
+
+def test_the_trainer_refuses_same_step_autoreset(tmp_path: Path) -> None:
+    from omniexp.env.vector_env import OmniPoseVectorEnv
+    from omniexp.train.trainer import Trainer
+
+    t = trainer_of(tmp_path)
+    vec = OmniPoseVectorEnv(2, env=make_env(compose_tiny()), autoreset_mode="SameStep")
+    with pytest.raises(ValueError, match="NEXT_STEP"):
+        Trainer(vec, t.eval_env, t.agent, t.buffer, t.noise, t.s, tmp_path, 0)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium.vector import AutoresetMode
 from tqdm import tqdm
 
 from omniexp.agents.ddpg import TD3, NonFiniteError
@@ -39,6 +40,16 @@ from omniexp.train.selection import selection_score
 from omniexp.train.tblog import RunLogger
 
 CHECKPOINT_FORMAT = 2
+
+#: The step info entries the step core reads per robot (episode ends, hindsight).
+ROBOT_INFO_KEYS = (
+    "distance",
+    "orientation_error_deg",
+    "collision",
+    "out_of_map",
+    "wheel_speeds",
+    "pose",
+)
 
 
 @dataclass
@@ -141,6 +152,9 @@ class Trainer:
         self._ratio = Fraction(str(ratio))  # 0.1 is 1/10: counted exactly, in integers
         self.env, self.eval_env, self.agent = env, eval_env, agent
         self.vector = isinstance(env, OmniPoseVectorEnv)
+        if isinstance(env, OmniPoseVectorEnv) and env.autoreset_mode != AutoresetMode.NEXT_STEP:
+            # SAME_STEP would hand back the reset observation as the ended step's next_obs
+            raise ValueError("env: the trainer steps a vector env in NEXT_STEP autoreset mode")
         self.num_envs = env.num_envs if isinstance(env, OmniPoseVectorEnv) else 1
         space = env.single_action_space if isinstance(env, OmniPoseVectorEnv) else env.action_space
         assert space.shape is not None
@@ -366,9 +380,7 @@ class Trainer:
         """Robot ``robot``'s entries of a step's ``info`` (what the step core reads)."""
         if not self.vector:
             return info
-        keys = ("distance", "orientation_error_deg", "collision", "out_of_map")
-        out = {k: info[k][robot] for k in (*keys, "wheel_speeds", "pose")}
-        return out
+        return {k: info[k][robot] for k in ROBOT_INFO_KEYS}
 
     def record(
         self,

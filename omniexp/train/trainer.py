@@ -1,4 +1,5 @@
-"""The training loop: explore, store, learn, evaluate greedily, log, checkpoint."""
+"""The training loop: explore, store, learn, evaluate greedily, log, checkpoint; on one robot
+or on N at once (``env.num_envs``, :class:`~omniexp.env.vector_env.OmniPoseVectorEnv`)."""
 
 from __future__ import annotations
 
@@ -62,7 +63,8 @@ class TrainerSettings:
     Args:
         total_steps: env step budget (N robots: the run stops at the first multiple of N at
             or above it).
-        learning_starts: P, random-action steps before learning (Table 3: 500).
+        learning_starts: P, random-action steps before learning (Table 3: 500); with N
+            robots checked once per vector step.
         batch_size: M (64).
         updates_per_step: learner updates per env step, a ratio (1; 2: two per step; 0.25:
             one per 4 env steps). The fraction left over carries to the next step, so N

@@ -62,6 +62,7 @@ ADDED_OFF = {
     "trainer.overwrite": False,
     "env.task.obstacle_curriculum_episodes": 0,
     "trainer.candidate_actors": ("online",),
+    "env.num_envs": 1,
 }
 #: Keys that change what a run prints or logs, not what it learns.
 COSMETIC = {"trainer.progress", "trainer.eval_images"}

@@ -242,11 +242,6 @@ def make_settings(cfg: DictConfig) -> TrainerSettings:
             "trainer.candidate_actors: a non-empty list of distinct names from "
             f"{', '.join(CANDIDATE_ACTORS)}, got {list(actors)}"
         )
-    if settings.final_policy == "last" and "online" not in actors:
-        raise ConfigError(
-            "trainer.candidate_actors: trainer.final_policy=last ships the online actor; "
-            f"selecting among {list(actors)} needs trainer.final_policy=best"
-        )
     checks = {
         "trainer.total_steps": (settings.total_steps, 1),
         "agent.learning_starts": (settings.learning_starts, 0),

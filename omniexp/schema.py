@@ -234,7 +234,7 @@ class TrainerConfig:
     progress: bool = MISSING
     eval_images: bool = MISSING
     final_policy: str = "last"
-    # actors final_policy=best selects among: online, target (the Polyak-averaged actor)
+    # the shipped policy is chosen among these on validation: online, target (Polyak average)
     candidate_actors: list[str] = field(default_factory=lambda: ["online"])
     eval_episodes: int = 20  # validation episodes per evaluation (selection reads only these)
     test_episodes: int = 100  # test episodes at the end of the run (metrics.json test_*)

@@ -136,7 +136,6 @@ def test_the_target_actor_as_a_candidate_changes_the_selection_only(tmp_path: Pa
         (["trainer.candidate_actors=[]"], r"trainer\.candidate_actors: a non-empty list"),
         (["trainer.candidate_actors=[online,online]"], r"trainer\.candidate_actors: a non-empty"),
         (["trainer.candidate_actors=[polyak]"], r"of distinct names from online, target, got"),
-        (["trainer.candidate_actors=[target]"], r"final_policy=last ships the online actor"),
     ],
 )
 def test_bad_candidate_actors_are_config_errors(
@@ -144,3 +143,21 @@ def test_bad_candidate_actors_are_config_errors(
 ) -> None:
     with pytest.raises(ConfigError, match=message):
         make_trainer(compose_tiny(*overrides), tmp_path)
+
+
+def test_last_with_the_target_actor_ships_the_last_target_actor(tmp_path: Path) -> None:
+    """``final_policy=last candidate_actors=[target]``: the last target actor is shipped (no
+    selection); ``[online,target]``: the better of the two on the last validation."""
+    target = run_tiny(tmp_path / "t", "trainer.candidate_actors=[target]")
+    assert (target["selected_actor"], target["selected_step"]) == ("target", 300)
+    for key in SUMMARY_KEYS:
+        assert target[f"test_{key}"] == target[f"last_target_test_{key}"]
+    online = run_tiny(tmp_path / "o")
+    assert {k: v for k, v in target.items() if k.startswith("last_test_")} == {
+        f"last_{k}": v for k, v in online.items() if k.startswith("test_")
+    }
+    both = run_tiny(tmp_path / "b", "trainer.candidate_actors=[online,target]")
+    last = _evaluations(tmp_path / "b")[-1]
+    on = validation_score({k: last[f"val_{k}"] for k in SUMMARY_KEYS})
+    tg = validation_score({k: last[f"target_val_{k}"] for k in SUMMARY_KEYS})
+    assert both.get("selected_actor", "online") == ("target" if tg < on else "online")

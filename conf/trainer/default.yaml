@@ -14,7 +14,7 @@ torch_threads: 1
 progress: true
 eval_images: true
 final_policy: last             # last | best: report the best greedy evaluation's policy (keeps last_*)
-candidate_actors: [online]     # best selects among these: online, target (the Polyak-averaged actor)
+candidate_actors: [online]     # the shipped policy is chosen among these on validation: online, target (Polyak average)
 # Evaluation protocol: validation episodes at every evaluation (selection reads only them),
 # test episodes at the end (metrics.json test_*); three seed streams that never overlap.
 eval_episodes: 20

@@ -79,10 +79,12 @@ class TrainerSettings:
         final_policy: ``last`` reports the policy at ``total_steps``; ``best`` reports the
             policy of the best validation result on the way (:func:`validation_score`; SB3's
             EvalCallback practice), with the last policy's numbers kept as ``last_*``.
-        candidate_actors: the actors ``final_policy=best`` selects among at every
-            evaluation: ``online`` (the trained actor) and ``target`` (its Polyak average,
-            the target actor; validated as ``target_val_*``, its last test set as
-            ``last_target_test_*``). Selection-only: the training stream is the same.
+        candidate_actors: the actors the shipped policy is chosen from, on validation:
+            ``online`` (the trained actor) and ``target`` (its Polyak average, the target
+            actor; validated as ``target_val_*``, its last test set as
+            ``last_target_test_*``). ``final_policy=best`` chooses among every evaluation's
+            candidates, ``last`` among the last evaluation's (``[target]``: ship the last
+            target actor). Selection only: the training stream is the same.
         eval_episodes, test_episodes: sizes of the validation and test sets
             (omniexp/train/protocol.py); eval_seed, test_seed: their seeds.
         goal_position_tol [m], goal_orientation_tol_deg [deg]: "within goal".
@@ -628,11 +630,11 @@ class Trainer:
         summary, rows = run_set(self.protocol_env, policy, tasks, self.s.tolerance)
         return {f"{prefix}_{k}": summary[k] for k in SUMMARY_KEYS}, rows
 
-    def _remember_if_best(self, metrics: dict[str, Any]) -> None:
-        """Keep the candidate actor of this evaluation if its validation score is the best so
-        far (ties keep the earlier one, and online before target)."""
-        if self.s.final_policy != "best":
-            return
+    def _best_candidate(self, metrics: dict[str, Any]) -> dict[str, Any] | None:
+        """The candidate actor (``trainer.candidate_actors``) with the best validation score in
+        this evaluation's ``metrics`` (ties: online before target), as ``{step, score, actor,
+        source}`` with a copy of its weights; None if none was validated."""
+        best: tuple[float, str] | None = None
         for source in self.s.candidate_actors:
             prefix = "val_" if source == "online" else f"{source}_val_"
             if f"{prefix}within_goal_rate" in metrics:
@@ -641,36 +643,63 @@ class Trainer:
                 score = selection_score(metrics)
             else:
                 continue
-            if self.best is None or score < self.best["score"]:
-                net = self.agent.actor if source == "online" else self.agent.actor_target
-                actor = {k: v.detach().clone() for k, v in net.state_dict().items()}
-                self.best = {"step": self.step, "score": score, "actor": actor, "source": source}
+            if best is None or score < best[0]:
+                best = (score, source)
+        if best is None:
+            return None
+        net = self.agent.actor if best[1] == "online" else self.agent.actor_target
+        actor = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        return {"step": self.step, "score": best[0], "actor": actor, "source": best[1]}
+
+    def _remember_if_best(self, metrics: dict[str, Any]) -> None:
+        """``final_policy=best``: keep this evaluation's best candidate actor if it beats every
+        earlier one (ties keep the earlier)."""
+        if self.s.final_policy != "best":
+            return
+        candidate = self._best_candidate(metrics)
+        if candidate is not None and (self.best is None or candidate["score"] < self.best["score"]):
+            self.best = candidate
+
+    def _shipped(self, last: dict[str, Any]) -> dict[str, Any] | None:
+        """The policy to ship if it is not the last online actor: the best validated one
+        (``final_policy=best``), or the last evaluation's best candidate when ``final_policy=
+        last`` has candidates besides the online actor. None: the last online actor."""
+        if self.s.final_policy == "best":
+            return self.best
+        if self.s.candidate_actors == ("online",):
+            return None
+        chosen = self._best_candidate(last)
+        return None if chosen is None or chosen["source"] == "online" else chosen
 
     def final_evaluation(self, logger: RunLogger) -> dict[str, Any]:
         """The evaluation at ``total_steps``, then the test set (``test_*``) of the shipped
-        policy. With ``final_policy=best`` the shipped policy is the best validated one: its
-        paper episode and test set are returned (``selected_step`` says which policy), the
-        last policy's kept as ``last_<key>`` and ``last_test_*``."""
+        policy. With ``final_policy=best`` the shipped policy is the best validated one, with
+        ``last`` the last evaluation's best candidate actor (the online one by default): a
+        shipped policy other than the last online actor has its paper episode and test set
+        returned (``selected_step`` and ``selected_actor`` say which), the last online
+        actor's kept as ``last_<key>`` and ``last_test_*``. With the target actor a candidate,
+        its last test set is ``last_target_test_*``."""
         last = self.evaluate(logger)
         # the actor module, as omniexp.evaluate drives it: the same kernels on every CPU
         # (agent.act runs the manual backend's, which may round differently)
         last_test, last_rows = self._protocol("test", actor_policy(self.agent.actor), self.test)
-        if "target" in self.s.candidate_actors:  # the last target actor: measured, not shipped
+        if "target" in self.s.candidate_actors:
             target_test = self._protocol("test", actor_policy(self.agent.actor_target), self.test)
             last.update({f"last_target_{k}": v for k, v in target_test[0].items()})
-        if self.s.final_policy != "best" or self.best is None:
+        shipped = self._shipped(last)
+        if shipped is None:
             last.update(last_test)
             logger.scalars(_test_tags(last_test), self.step)
             self.last_eval, self.test_rows = last, last_rows
             return last
         actor = copy.deepcopy(self.agent.actor)
-        actor.load_state_dict(self.best["actor"])
+        actor.load_state_dict(shipped["actor"])
         policy = actor_policy(actor)
         result = run_episode(self.eval_env, policy, self._paper_task)
         metrics: dict[str, Any] = dict(result.metrics)
         metrics["q_start"] = last["q_start"]
-        metrics["selected_step"] = int(self.best["step"])
-        metrics["selected_actor"] = str(self.best.get("source", "online"))
+        metrics["selected_step"] = int(shipped["step"])
+        metrics["selected_actor"] = str(shipped.get("source", "online"))
         metrics.update({k: v for k, v in last.items() if k.startswith("last_target_")})
         metrics.update({f"last_{k}": last[k] for k in LAST_KEYS})
         test, self.test_rows = self._protocol("test", policy, self.test)

@@ -168,13 +168,16 @@ def peer(session: nox.Session) -> None:
 BEST_LAYOUTS = "env.obstacles.layout_seed=" + ",".join(
     str(n) for n in (*range(100, 120), *range(126, 136))
 )
-#: experiment=any_pose without the rows that came after a2 / a1 / a0 (docs/results.md, "One
-#: policy for any pose"): a2 = HER without the finer goal features and the selection, a1 the
+#: experiment=any_pose without the rows that came after a4 / a2 / a1 / a0 (docs/results.md,
+#: "One policy for any pose"): a4 = the validation-selected online actor instead of the last
+#: target actor (a7), a2 = HER without the finer goal features and the selection, a1 the
 #: curriculum without HER, a0 neither.
+ANY_POSE_A4 = ["trainer.final_policy=best", "trainer.candidate_actors=[online]"]
 ANY_POSE_A2 = [
     "state.fine_position_scale=0.2",
     "state.fine_orientation_scale_deg=10",
     "trainer.final_policy=last",
+    "trainer.candidate_actors=[online]",
 ]
 ANY_POSE_A1 = [*ANY_POSE_A2, "agent.her.goals=0", "agent.buffer_size=300000"]
 ANY_POSE_A0 = [*ANY_POSE_A1, "env.task.obstacle_curriculum_episodes=0"]
@@ -235,9 +238,11 @@ REPRODUCE = [
         "omniexp.run",
         ["experiment=paper_map_any_start", "trainer.total_steps=300000", "seed=range(0,4)"],
     ),
-    # experiment=any_pose (rows a3 / a4: the last and the selected policy of the same runs)
-    # and the earlier rows a0-a2, each the preset minus what the later rows add
+    # experiment=any_pose (row a7: the last target actor), rows a3 / a4 (the last and the
+    # selected online actor of runs that train exactly as a7's) and the earlier rows a0-a2,
+    # each the preset minus what the later rows add
     ("any_pose", "omniexp.run", ["experiment=any_pose", "seed=range(0,5)"]),
+    ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),
     (
         "any_pose_a1_curriculum",

@@ -70,7 +70,12 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
 
 @pytest.mark.parametrize(
     ("recipe", "folder"),
-    [("ANY_POSE_A0", "a0_base"), ("ANY_POSE_A1", "a1_curriculum"), ("ANY_POSE_A2", "a2_her")],
+    [
+        ("ANY_POSE_A0", "a0_base"),
+        ("ANY_POSE_A1", "a1_curriculum"),
+        ("ANY_POSE_A2", "a2_her"),
+        ("ANY_POSE_A4", "a4_any_pose"),
+    ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:
     """experiment=any_pose plus a row's overrides (noxfile) is the config the row's committed

@@ -13,6 +13,8 @@
 #   a3  state.fine_position_scale=0.05, state.fine_orientation_scale_deg=2: goal features
 #       fine enough for the last centimetres and degrees
 #   a4  trainer.final_policy=best: ship the policy of the best validation result
+#   a7  trainer.final_policy=last trainer.candidate_actors=[target]: ship the last target
+#       actor (the Polyak average of the online actor), selected on nothing (replaces a4)
 #   python -m omniexp.run experiment=any_pose
 #   python -m omniexp.run -m experiment=any_pose seed=0,1,2,3,4
 defaults:
@@ -53,4 +55,5 @@ trainer:
   checkpoint_interval: 50000
   eval_episodes: 20
   test_episodes: 200
-  final_policy: best
+  final_policy: last
+  candidate_actors: [target]

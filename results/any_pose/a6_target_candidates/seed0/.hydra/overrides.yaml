@@ -1,0 +1,6 @@
+- experiment=any_pose
+- trainer.progress=false
+- seed=0
+- trainer.total_steps=1000000
+- trainer.resume=true
+- trainer.candidate_actors=[online,target]

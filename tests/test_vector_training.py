@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import test_vector_env
 import torch
 from test_trainer import compose_tiny, run_killed_and_resumed, run_tiny
 
@@ -34,12 +35,7 @@ from omniexp.train.tblog import RunLogger
 #: Random tasks and layouts, obstacle sensing, a termination rule: robots differ, episodes
 #: end by termination and by truncation.
 RANDOM_TASKS = (
-    "env.task.start=random",
-    "env.task.target=random",
-    "env.task.layout=random",
-    "state=goal_obstacles",
-    "reward=shaped",
-    "termination=pose_reached",
+    *test_vector_env.RANDOM_TASKS,
     "termination.rules.pose_reached.position_tol=3.0",  # wide: some episodes terminate
     "termination.rules.pose_reached.orientation_tol_deg=120",
     "env.max_episode_steps=15",

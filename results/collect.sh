@@ -3,5 +3,5 @@ set -e
 src=$1; dst=$2; mkdir -p $dst/.hydra
 for f in metrics.json evaluations.jsonl resolved_config.yaml status.json test_episodes.jsonl layout.json extensions.json evaluation_reference.json; do [ -f $src/$f ] && cp $src/$f $dst/; done
 for f in $src/evaluation_on_*.json $src/evaluation_reference_on_*.json; do [ -f $f ] && cp $f $dst/; done
-[ -f $src/.hydra/overrides.yaml ] && cp $src/.hydra/overrides.yaml $dst/.hydra/
+for f in overrides.yaml config.yaml; do [ -f $src/.hydra/$f ] && cp $src/.hydra/$f $dst/.hydra/; done
 true

@@ -1,0 +1,1 @@
+- env.obstacles.layout_seed=117

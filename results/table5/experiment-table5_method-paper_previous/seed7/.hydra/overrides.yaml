@@ -1,0 +1,5 @@
+- method=paper_previous
+- seed=7
+- experiment=table5
+- trainer.skip_done=True
+- trainer.progress=False

@@ -1,0 +1,5 @@
+- method=paper_proposed
+- seed=1
+- experiment=table5
+- trainer.skip_done=True
+- trainer.progress=False

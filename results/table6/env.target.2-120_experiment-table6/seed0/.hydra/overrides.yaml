@@ -1,0 +1,5 @@
+- env.target.2=120
+- seed=0
+- experiment=table6
+- trainer.skip_done=True
+- trainer.progress=False

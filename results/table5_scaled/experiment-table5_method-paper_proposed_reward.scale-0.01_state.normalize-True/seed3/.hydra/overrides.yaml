@@ -1,0 +1,7 @@
+- method=paper_proposed
+- seed=3
+- experiment=table5
+- state.normalize=True
+- reward.scale=0.01
+- trainer.skip_done=True
+- trainer.progress=False

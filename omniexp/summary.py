@@ -52,7 +52,9 @@ def result_line(metrics: dict[str, Any], run_wall_time: float | None = None) -> 
     wall time in all (``status.json``: with start-up, build and the final evaluation)."""
     policy = ""
     if "selected_step" in metrics:
-        policy = f" (best evaluated policy, step {metrics['selected_step']})"
+        actor = metrics.get("selected_actor", "online")
+        which = "target actor" if actor == "target" else "best evaluated policy"
+        policy = f" ({which}, step {metrics['selected_step']})"
     steps = metrics.get("env_steps")
     in_all = f", {run_wall_time:.1f} s in all" if run_wall_time is not None else ""
     return (

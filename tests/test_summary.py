@@ -61,6 +61,8 @@ def test_result_line() -> None:
     )
     best = result_line({**METRICS, "selected_step": 120000})
     assert best.startswith("result (best evaluated policy, step 120000): final position")
+    target = result_line({**METRICS, "selected_step": 150000, "selected_actor": "target"})
+    assert target.startswith("result (target actor, step 150000): final position")
 
 
 def messages(text: str) -> list[str]:

@@ -1,0 +1,9 @@
+- experiment=any_pose
+- env.num_envs=16
+- trainer.updates_per_step=0.25
+- env.task.obstacle_curriculum_episodes=32
+- trainer.total_steps=1000000
+- trainer.eval_interval=100000
+- trainer.checkpoint_interval=500000
+- trainer.progress=false
+- seed=2

@@ -90,13 +90,26 @@ class World:
         """Whether the robot disc moving on segments start -> end (N, 2) touches an obstacle."""
         if len(self.obstacles) == 0:
             return np.zeros(start_xy.shape[:-1], dtype=bool)
+        dist = self._segment_distances(start_xy, end_xy)
+        return (dist < self.obstacles[:, 2] + self.robot_radius).any(axis=-1)
+
+    def segment_clearance(self, start_xy: np.ndarray, end_xy: np.ndarray) -> np.ndarray:
+        """Gap [m] between the nearest obstacle surface and the robot disc moved along the
+        segments start -> end (N, 2); (N,). Negative: the straight line is blocked (what
+        :meth:`swept_collision` reports as a collision); +inf without obstacles."""
+        if len(self.obstacles) == 0:
+            return np.full(start_xy.shape[:-1], np.inf)
+        dist = self._segment_distances(start_xy, end_xy)
+        return (dist - self.obstacles[:, 2] - self.robot_radius).min(axis=-1)
+
+    def _segment_distances(self, start_xy: np.ndarray, end_xy: np.ndarray) -> np.ndarray:
+        """Distance [m] from each obstacle centre to each segment start -> end; (N, K)."""
         seg = (end_xy - start_xy)[..., None, :]  # (N, 1, 2)
         rel = self.obstacles[:, :2] - start_xy[..., None, :]  # (N, K, 2)
         seg_len2 = (seg**2).sum(-1)
         t = np.clip((rel * seg).sum(-1) / np.where(seg_len2 > 0, seg_len2, 1.0), 0.0, 1.0)
         closest = seg * t[..., None]
-        dist = np.linalg.norm(rel - closest, axis=-1)
-        return (dist < self.obstacles[:, 2] + self.robot_radius).any(axis=-1)
+        return np.linalg.norm(rel - closest, axis=-1)
 
     def collides_one(self, x0: float, y0: float, x1: float, y1: float) -> bool:
         """:meth:`swept_collision` for one segment (x0, y0) -> (x1, y1) on floats."""

@@ -136,7 +136,9 @@ class Trainer:
     :class:`TrainerSettings`); every count and interval is in env steps.
 
     Use: ``try_resume()`` (optional), ``train(logger)`` -> final metrics, then
-    ``finish(logger, config, metrics)`` writes HParams and the final checkpoint.
+    ``finish(logger, config, metrics)`` writes HParams and the final checkpoint. The settings
+    come from a validated config (``omniexp.config.validate``, the one place for ranges and
+    for ``agent.batch_size <= agent.buffer_size``; ``build.make_trainer`` builds from it).
     """
 
     def __init__(
@@ -152,11 +154,6 @@ class Trainer:
         protocol_env: OmniPoseEnv | None = None,
         hindsight: Hindsight | Sequence[Hindsight] | None = None,
     ) -> None:
-        if settings.batch_size > buffer.capacity:
-            raise ValueError(
-                f"agent.batch_size: {settings.batch_size} exceeds "
-                f"agent.buffer_size={buffer.capacity}"
-            )
         ratio = settings.updates_per_step
         if not (math.isfinite(ratio) and ratio >= 0):
             raise ValueError(f"trainer.updates_per_step: must be a number >= 0, got {ratio}")

@@ -230,12 +230,9 @@ class StackedMLP:
 
                 def forward_agrees(cand: str, i: int = i, layer: _StackedLayer = layer) -> bool:
                     x, w, b = rand(inputs[i]), rand(layer.weight), rand(layer.bias)
-                    ref = torch.stack(
-                        [
-                            torch.addmm(b[m].clone(), x[m].clone(), w[m].clone().t())
-                            for m in range(k)
-                        ]
-                    )
+                    # the weights and biases where a single run has them (at their offset in
+                    # the flat vector: MKL's rounding may depend on the operands' alignment)
+                    ref = torch.stack([torch.addmm(b[m], x[m].clone(), w[m].t()) for m in range(k)])
                     out = _layout_like(ref, cand == BATCHED)
                     torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2), out=out)
                     return torch.equal(out, ref)
@@ -263,7 +260,9 @@ class StackedMLP:
                 ) -> bool:
                     g, x = rand(g_layout), rand(x_layout)
                     gt = g.transpose(1, 2)
-                    ref = torch.stack([torch.mm(gt[m].clone(), x[m].clone()) for m in range(k)])
+                    ref = rand(layer.grad_weight)  # written where a single run writes it
+                    for m in range(k):
+                        torch.mm(gt[m].clone(), x[m].clone(), out=ref[m])
                     out = rand(layer.grad_weight)
                     if cand == BATCHED:
                         out.copy_(torch.bmm(gt, x, out=torch.empty(ref.shape)))
@@ -286,7 +285,7 @@ class StackedMLP:
                     cand: str, g_layout: Tensor = g_layout, layer: _StackedLayer = layer
                 ) -> bool:
                     g, w = rand(g_layout), rand(layer.weight)
-                    ref = torch.stack([torch.mm(g[m].clone(), w[m].clone()) for m in range(k)])
+                    ref = torch.stack([torch.mm(g[m].clone(), w[m]) for m in range(k)])
                     out = _layout_like(ref, cand == BATCHED)
                     torch.bmm(g, w, out=out)
                     return torch.equal(out, ref)

@@ -145,6 +145,7 @@ def bench(session: nox.Session) -> None:
     install(session)
     session.run("python", "benchmarks/bench_env.py")
     session.run("python", "benchmarks/bench_train.py", *session.posargs)
+    session.run("python", "benchmarks/bench_bounds.py")
 
 
 @nox.session(python=PYTHON)

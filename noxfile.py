@@ -141,11 +141,14 @@ def ray(session: nox.Session) -> None:
 
 @nox.session(python=PYTHON)
 def bench(session: nox.Session) -> None:
-    """Training speed vs Stable-Baselines3 DDPG, same work (benchmarks/README.md), ~3 min."""
+    """Training speed vs Stable-Baselines3 DDPG, same work (benchmarks/README.md): the loop
+    and its parts (~5 min), the FLOP bounds (~1 min), end to end (~15 min on a free 2-core
+    machine)."""
     install(session)
     session.run("python", "benchmarks/bench_env.py")
     session.run("python", "benchmarks/bench_train.py", *session.posargs)
     session.run("python", "benchmarks/bench_bounds.py")
+    session.run("python", "benchmarks/bench_end_to_end.py")
 
 
 @nox.session(python=PYTHON)

@@ -142,8 +142,7 @@ def ray(session: nox.Session) -> None:
 @nox.session(python=PYTHON)
 def bench(session: nox.Session) -> None:
     """Training speed vs Stable-Baselines3 DDPG, same work (benchmarks/README.md): the loop
-    and its parts (~5 min), the FLOP bounds (~1 min), end to end (~15 min on a free 2-core
-    machine)."""
+    and its parts, the FLOP bounds, and end to end (three rounds of full default runs)."""
     install(session)
     session.run("python", "benchmarks/bench_env.py")
     session.run("python", "benchmarks/bench_train.py", *session.posargs)

@@ -15,8 +15,8 @@ Each round runs, one after the other and in alternating order, in fresh processe
   ``learn(S)``, no evaluation; the rate is S over the wall time of ``learn``.
 
 The ratio is taken per round (the two runs side by side in time), the summary gives the
-medians. S defaults to the default run's 50000 steps (~2 min for omniexp, ~3 for SB3 on a
-free 2-core Xeon); smaller S weighs the fixed cost of the 100 test episodes more.
+medians. S defaults to the default run's 50000 steps; a smaller S weighs the fixed cost of
+the 100 test episodes more.
 """
 
 from __future__ import annotations

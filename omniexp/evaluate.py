@@ -1,7 +1,8 @@
 """The test protocol from outside a run.
 
 ``python -m omniexp.evaluate RUN_DIR... [--policy best|last|last_target] [--episodes N]
-[--layouts A:B] [--seed S] [--controller reference] [--episodes-from RUN] [--out PATH]``
+[--layouts A:B] [--seed S] [--controller reference] [--episodes-from RUN] [--out PATH]
+[--draw-failures DIR]``
 
 ``python -m omniexp.evaluate [RUN_DIR | CONFIG.yaml] --sb3 MODEL.zip [...]``
 
@@ -24,6 +25,11 @@ target actor (the Polyak average of the online actor, ``trainer.candidate_actors
 ``--controller reference`` drives the classical reference controller
 (omniexp/controllers/reference.py, the floor) on exactly the same episodes instead, ending
 on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
+
+``--draw-failures DIR`` replays every episode that did not end within the goal (greedy policy
+and env are deterministic: the same episode) and draws its layout, start, target and path
+into ``DIR/<run>_episode<NNN>.png`` (NNN: the episode's index in the set), for seeing where
+and how a policy fails.
 
 A Stable-Baselines3 model trained on ``omniexp/OmniPoseGoal-v0`` (``benchmarks/peer_sb3.py``)
 is judged on the same episodes, in the same env, by the same rules:
@@ -234,6 +240,7 @@ def evaluate_run(
     controller: str | None,
     sb3: Path | None = None,
     episodes_from: Path | None = None,
+    draw: Path | None = None,
 ) -> dict[str, Any]:
     """One run's evaluation record: what was evaluated on which episodes, the summary and
     the episodes. ``sb3``: that SB3 model on ``run_dir``'s episodes (a run folder or a
@@ -282,6 +289,8 @@ def evaluate_run(
         assert obs_shape is not None and act_shape is not None
         policy = load_policy(run_dir, cfg, obs_shape[0], act_shape[0], which)
     summary, rows = run_set(env, policy, tasks, tol)
+    if draw is not None:
+        draw_failures(env, policy, tasks, rows, draw / run_dir.name)
     return {
         "run_dir": str(run_dir),
         "policy": which,
@@ -294,6 +303,37 @@ def evaluate_run(
         "summary": summary,
         "episodes": rows,
     }
+
+
+def draw_failures(
+    env: OmniPoseEnv, policy: Any, tasks: list[Any], rows: list[dict[str, Any]], prefix: Path
+) -> list[Path]:
+    """Replay each episode of ``rows`` not within the goal and save its picture as
+    ``<prefix>_episode<NNN>.png``; returns the files. Raises ValueError if a replay does not
+    end where its row says (a policy or env that is not deterministic)."""
+    from omniexp.env.render import episode_figure
+    from omniexp.env.rollout import run_episode
+
+    files = []
+    for i, (task, row) in enumerate(zip(tasks, rows, strict=True)):
+        if row["within_goal"]:
+            continue
+        result = run_episode(env, policy, options={"task": task})
+        error = result.metrics["final_position_error"]
+        if error != row["final_position_error"]:
+            raise ValueError(
+                f"--draw-failures: episode {i} replayed to {error} m, not "
+                f"{row['final_position_error']} m: the policy is not deterministic"
+            )
+        title = (
+            f"episode {i}: {row['termination']}, {error:.3f} m / "
+            f"{row['orientation_error_deg']:.1f} deg after {row['episode_length']} steps"
+        )
+        fig = episode_figure(env.world, task.start, task.target, env.d0, result.path, title=title)
+        path = prefix.with_name(f"{prefix.name}_episode{i:03d}.png")
+        fig.savefig(path, dpi=80)
+        files.append(path)
+    return files
 
 
 def _out_path(
@@ -315,6 +355,12 @@ def _out_path(
         out.mkdir(parents=True, exist_ok=True)
         return out / f"{run_dir.name}_{name}" if several else out / name
     return out
+
+
+def _draw_dir(draw: Path | None) -> Path | None:
+    if draw is not None:
+        draw.mkdir(parents=True, exist_ok=True)
+    return draw
 
 
 def _cell(value: float) -> str:
@@ -344,8 +390,17 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         help="a run folder or config YAML: its test episodes (env and test set) instead",
     )
+    parser.add_argument(
+        "--draw-failures",
+        type=Path,
+        metavar="DIR",
+        help="a new or empty folder: a picture of each episode not within the goal",
+    )
     args = parser.parse_args(argv)
     try:
+        draw = args.draw_failures
+        if draw is not None and draw.exists() and (not draw.is_dir() or any(draw.iterdir())):
+            raise ConfigError(f"--draw-failures: {draw} exists and is not an empty folder")
         if args.policy is not None and args.policy not in POLICIES:
             raise ConfigError(
                 f"--policy: must be one of {', '.join(POLICIES)}, got {args.policy!r}"
@@ -383,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             record = evaluate_run(
                 run_dir, args.policy, args.episodes, layouts, args.seed, args.controller,
-                args.sb3, args.episodes_from,
+                args.sb3, args.episodes_from, _draw_dir(draw),
             )  # fmt: skip
             path = _out_path(
                 run_dir, args.out, several, args.controller, record.get("model"),

@@ -120,3 +120,21 @@ def test_episodes_from_another_run_are_its_test_set_in_its_env(
     # the reference controller on the same episodes, into its own file
     assert main([str(run_dir), "--episodes-from", str(other), "--controller", "reference"]) == 0
     assert (run_dir / f"evaluation_reference_on_{tmp_path.name}_paper_map.json").is_file()
+
+
+def test_draw_failures_pictures_exactly_the_episodes_not_within_the_goal(
+    run: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run_dir, _ = run
+    draw, out = tmp_path / "failures", tmp_path / "e.json"
+    args = [str(run_dir), "--episodes", "8", "--out", str(out), "--draw-failures", str(draw)]
+    assert main(args) == 0
+    episodes = json.loads(out.read_text())["episodes"]
+    failed = {i for i, e in enumerate(episodes) if not e["within_goal"]}
+    assert failed  # a tiny run's episodes mostly fail
+    drawn = {int(p.stem.rsplit("episode", 1)[1]) for p in draw.glob(f"{run_dir.name}_*.png")}
+    assert drawn == failed
+    # a folder with files in it is refused before anything runs
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--draw-failures:" in err and "not an empty folder" in err

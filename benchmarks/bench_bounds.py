@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import platform
 import sys
 import time
 from collections.abc import Callable
@@ -32,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from bench_vector_env import cpu_name  # the script's folder is on sys.path
 from hydra import compose, initialize_config_dir
 
 from omniexp.agents.ddpg import DDPG, TD3
@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result = {
         "command": " ".join(["bench_bounds.py", *(argv if argv is not None else sys.argv[1:])]),
         "machine": {
-            "cpu": _cpu_name(),
+            "cpu": cpu_name(),
             "torch": torch.__version__,
             "torch_threads": torch.get_num_threads(),
         },
@@ -221,17 +221,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(markdown(rows))
     print(f"written: {out}")
     return result
-
-
-def _cpu_name() -> str:
-    """The CPU's model name (``/proc/cpuinfo``), else what ``platform`` knows."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 if __name__ == "__main__":

@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.rounds < 1 or args.steps < 1000:
         parser.error("--rounds: must be >= 1; --steps: must be >= 1000")
     sys.path.insert(0, str(ROOT))
-    from bench_bounds import _cpu_name
+    from bench_vector_env import cpu_name
 
     runs: dict[str, list[dict[str, float]]] = {"omniexp": [], "sb3": []}
     variants = {"omniexp": omniexp_run, "sb3": sb3_run}
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ]
     result = {
         "command": " ".join(["bench_end_to_end.py", *(argv if argv is not None else sys.argv[1:])]),
-        "cpu": _cpu_name(),
+        "cpu": cpu_name(),
         "steps": args.steps,
         "runs": runs,
         "ratio_per_round": ratios,

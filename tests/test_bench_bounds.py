@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def bench():
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # as when run as a script
     spec = importlib.util.spec_from_file_location(
         "bench_bounds", ROOT / "benchmarks/bench_bounds.py"
     )

@@ -85,10 +85,36 @@ class Critic(nn.Module):
 
 
 def actor_policy(actor: torch.nn.Module) -> Callable[[np.ndarray], np.ndarray]:
-    """The greedy policy of an actor network: obs (obs_dim,) -> action (act_dim,) in [-1, 1]."""
+    """The greedy policy of an actor network: obs (obs_dim,) -> action (act_dim,) in [-1, 1].
+
+    An :class:`Actor` without hooks runs its layers' own ``forward`` methods in order, the
+    calls its ``__call__`` would make, without the module dispatch around each (the same
+    kernels on the same weights, read at every call: the same numbers, a few times faster
+    per step of a greedy episode); any other module is called as it is.
+    """
+    steps = _plain_layers(actor)
 
     def policy(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return actor(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+        with torch.inference_mode():
+            x = torch.as_tensor(obs, dtype=torch.float32)[None]
+            if steps is None:
+                return actor(x)[0].numpy()
+            for forward in steps:
+                x = forward(x)
+            return x[0].numpy()
 
     return policy
+
+
+def _plain_layers(actor: torch.nn.Module) -> list[Callable[[torch.Tensor], torch.Tensor]] | None:
+    """The bound ``forward`` of each layer of an :class:`Actor` whose modules carry no hooks,
+    else None."""
+    if type(actor) is not Actor or type(actor.net) is not nn.Sequential:
+        return None
+    modules = [actor, actor.net, *actor.net]
+    hooks = ("_forward_hooks", "_forward_pre_hooks", "_backward_hooks")
+    if any(getattr(m, h) for m in modules for h in hooks):
+        return None
+    if nn.modules.module._global_forward_hooks or nn.modules.module._global_forward_pre_hooks:
+        return None
+    return [m.forward for m in actor.net]

@@ -171,12 +171,29 @@ def peer(session: nox.Session) -> None:
 BEST_LAYOUTS = "env.obstacles.layout_seed=" + ",".join(
     str(n) for n in (*range(100, 120), *range(126, 136))
 )
-#: experiment=any_pose without the rows that came after a4 / a2 / a1 / a0 (docs/results.md,
-#: "One policy for any pose"): a4 = the validation-selected online actor instead of the last
-#: target actor (a7), a2 = HER without the finer goal features and the selection, a1 the
-#: curriculum without HER, a0 neither.
-ANY_POSE_A4 = ["trainer.final_policy=best", "trainer.candidate_actors=[online]"]
+#: experiment=any_pose (row a8: 16 robots, 1M robot-steps, the last target actor) with a
+#: longer budget (a9), and without the rows that came after a7 / a4 / a2 / a1 / a0
+#: (docs/results.md, "One policy for any pose"): a7 = one robot with one update per step,
+#: 500k steps (the preset from f2d22d7 to a8), a4 = a7 with the validation-selected online
+#: actor instead of the last target actor, a2 = HER without the finer goal features and the
+#: selection, a1 the curriculum without HER, a0 neither.
+ANY_POSE_A8: list[str] = []  # the preset itself
+ANY_POSE_A9 = [
+    "trainer.total_steps=2000000",
+    "trainer.eval_interval=200000",
+    "trainer.checkpoint_interval=1000000",
+]
+ANY_POSE_A7 = [
+    "env.num_envs=1",
+    "trainer.updates_per_step=1",
+    "env.task.obstacle_curriculum_episodes=500",
+    "trainer.total_steps=500000",
+    "trainer.eval_interval=25000",
+    "trainer.checkpoint_interval=50000",
+]
+ANY_POSE_A4 = [*ANY_POSE_A7, "trainer.final_policy=best", "trainer.candidate_actors=[online]"]
 ANY_POSE_A2 = [
+    *ANY_POSE_A7,
     "state.fine_position_scale=0.2",
     "state.fine_orientation_scale_deg=10",
     "trainer.final_policy=last",
@@ -241,10 +258,12 @@ REPRODUCE = [
         "omniexp.run",
         ["experiment=paper_map_any_start", "trainer.total_steps=300000", "seed=range(0,4)"],
     ),
-    # experiment=any_pose (row a7: the last target actor), rows a3 / a4 (the last and the
-    # selected online actor of runs that train exactly as a7's) and the earlier rows a0-a2,
-    # each the preset minus what the later rows add
+    # experiment=any_pose (row a8: 16 robots, 1M robot-steps, the last target actor), row a9
+    # (twice the budget), rows a3 / a4 (the last and the selected online actor of one-robot
+    # runs that train exactly as a7's) and the earlier rows a0-a2, each the preset minus
+    # what the later rows add
     ("any_pose", "omniexp.run", ["experiment=any_pose", "seed=range(0,5)"]),
+    ("any_pose_a9", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A9, "seed=range(0,5)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),
     (

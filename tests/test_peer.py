@@ -184,7 +184,11 @@ def test_the_peer_starts_from_the_zoo_parking_values(
     assert hp["policy_kwargs"] == {"net_arch": [512, 512, 512]}
     assert hp["replay_buffer_kwargs"] == {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
     assert hp["learning_starts"] == 800  # one any_pose episode: HER samples finished episodes
-    assert hp["buffer_size"] == 500_000  # 1e6 capped at the budget
+    assert hp["buffer_size"] == 1_000_000  # the zoo's, = the 1M-step budget
+    small = peer.hyperparameters(
+        compose_cfg("experiment=any_pose", "trainer.total_steps=500000"), None, None
+    )
+    assert small["buffer_size"] == 500_000  # capped at the budget
 
 
 @pytest.mark.slow

@@ -75,6 +75,8 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A1", "a1_curriculum"),
         ("ANY_POSE_A2", "a2_her"),
         ("ANY_POSE_A4", "a4_any_pose"),
+        ("ANY_POSE_A8", "a8_16_robots"),
+        ("ANY_POSE_A9", "a9_2m_robot_steps"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

@@ -15,6 +15,10 @@
 #   a4  trainer.final_policy=best: ship the policy of the best validation result
 #   a7  trainer.final_policy=last trainer.candidate_actors=[target]: ship the last target
 #       actor (the Polyak average of the online actor), selected on nothing (replaces a4)
+#   a8  env.num_envs=16 trainer.updates_per_step=0.25: 16 robots at once (each its own
+#       layout, start and target), one update per 4 robot-steps; the curriculum counts each
+#       robot's own episodes (32 x 16 ~ 500); 1M robot-steps (the preset since a9 was
+#       measured: twice the budget, a9, did not do better; docs/results.md)
 #   python -m omniexp.run experiment=any_pose
 #   python -m omniexp.run -m experiment=any_pose seed=0,1,2,3,4
 defaults:
@@ -36,7 +40,8 @@ env:
     target: random
     layout: random
     min_target_distance: 1.0
-    obstacle_curriculum_episodes: 500
+    obstacle_curriculum_episodes: 32   # per robot: 16 robots x 32 episodes ~ 500
+  num_envs: 16
 agent:
   gamma: 0.99
   tau: 0.005
@@ -50,9 +55,10 @@ agent:
     decay: 0.995
     sigma_min: 0.05            # keeps exploring after the first ~400 episodes
 trainer:
-  total_steps: 500000
-  eval_interval: 25000
-  checkpoint_interval: 50000
+  total_steps: 1000000         # robot-steps (env steps summed over the 16 robots)
+  updates_per_step: 0.25
+  eval_interval: 100000
+  checkpoint_interval: 500000
   eval_episodes: 20
   test_episodes: 200
   final_policy: last

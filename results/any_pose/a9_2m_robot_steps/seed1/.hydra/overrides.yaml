@@ -1,0 +1,8 @@
+- experiment=any_pose
+- env.num_envs=16
+- trainer.updates_per_step=0.25
+- env.task.obstacle_curriculum_episodes=32
+- trainer.total_steps=2000000
+- trainer.eval_interval=200000
+- trainer.checkpoint_interval=1000000
+- seed=1

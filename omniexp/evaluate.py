@@ -357,12 +357,6 @@ def _out_path(
     return out
 
 
-def _draw_dir(draw: Path | None) -> Path | None:
-    if draw is not None:
-        draw.mkdir(parents=True, exist_ok=True)
-    return draw
-
-
 def _cell(value: float) -> str:
     return f"{value:.4g}" if math.isfinite(value) else "-"
 
@@ -430,6 +424,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     register_resolvers()
+    if draw is not None:
+        draw.mkdir(parents=True, exist_ok=True)
     summaries = []
     print("| run | policy | " + " | ".join(COLUMNS) + " |")
     print("|---" * (len(COLUMNS) + 2) + "|")
@@ -438,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             record = evaluate_run(
                 run_dir, args.policy, args.episodes, layouts, args.seed, args.controller,
-                args.sb3, args.episodes_from, _draw_dir(draw),
+                args.sb3, args.episodes_from, draw,
             )  # fmt: skip
             path = _out_path(
                 run_dir, args.out, several, args.controller, record.get("model"),

@@ -34,7 +34,7 @@ from omniexp.build import make_env
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.report.load import ReportError, expand_paths, find_run_dirs
 from omniexp.report.stats import bootstrap_ci
-from omniexp.runfiles import config_file
+from omniexp.runfiles import read_resolved_config
 
 GROUPINGS = ("line", "distance")
 DISTANCE_BIN = 2.0  # [m]
@@ -97,9 +97,10 @@ def run_groups(
     run_dir: Path, by: str, episodes: str | None, near: float
 ) -> dict[str, list[dict[str, bool]]]:
     """One run's episodes' outcomes by group."""
-    path = config_file(run_dir)
-    cfg = OmegaConf.load(path)
-    env = make_env(cfg, evaluation=True)  # type: ignore[arg-type]
+    config = read_resolved_config(run_dir)
+    if config is None:
+        raise ReportError(f"{run_dir}: no readable resolved_config.yaml (a run folder)")
+    env = make_env(OmegaConf.create(config), evaluation=True)
     rows, generated = read_episodes(run_dir, episodes)
     groups: dict[str, list[dict[str, bool]]] = {}
     for row in rows:

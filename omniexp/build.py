@@ -172,6 +172,7 @@ def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> TD3:
             actor_hidden=list(n.actor_hidden),
             critic_hidden=list(n.critic_hidden),
             activation=n.activation,
+            critic_layer_norm=bool(OmegaConf.select(n, "critic_layer_norm", default=False)),
         )
     except InstantiationException as exc:
         raise build_error(exc, "agent", node) from exc

@@ -71,7 +71,11 @@ def read_resolved_config(run_dir: Path) -> dict[str, Any] | None:
 
 
 #: Keys added after runs were recorded without them, with the value those runs had.
-ADDED_KEYS: dict[str, Any] = {"env.num_envs": 1, "trainer.candidate_actors": ("online",)}
+ADDED_KEYS: dict[str, Any] = {
+    "env.num_envs": 1,
+    "trainer.candidate_actors": ("online",),
+    "network.critic_layer_norm": False,
+}
 
 
 def flatten_config(node: Any, prefix: str = "") -> dict[str, Any]:

@@ -159,11 +159,13 @@ ACTIVATION_NAMES: tuple[str, ...] = ("tanh", "relu", "elu", "silu", "identity")
 
 @dataclass
 class NetworkConfig:
-    """Hidden layer widths of actor and critic and their activation."""
+    """Hidden layer widths of actor and critic and their activation; ``critic_layer_norm``:
+    a LayerNorm before each hidden activation of the critics (not in populations)."""
 
     actor_hidden: list[int] = MISSING
     critic_hidden: list[int] = MISSING
     activation: str = MISSING
+    critic_layer_norm: bool = False
 
 
 @dataclass

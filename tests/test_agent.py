@@ -289,3 +289,23 @@ def test_networks_take_their_sizes_from_state_and_action(
         q = agent.critic(torch.as_tensor(obs)[None], torch.as_tensor(a)[None])
     assert q.shape == (1, 1) and math.isfinite(float(q))
     env.step(a)  # the actor's output is a valid action for this env
+
+
+def test_critic_layer_norm_normalises_each_hidden_layer_and_learns() -> None:
+    torch.manual_seed(0)
+    agent = TD3(OBS, ACT, backend="autograd", critic_layer_norm=True, policy_delay=1)
+    for critic in (agent.critic.q1, agent.critic.q2, agent.critic_target.q1):
+        kinds = [type(m).__name__ for m in critic.net]
+        assert kinds == ["Linear", "LayerNorm", "Tanh"] * 3 + ["Linear", "Identity"]
+    assert not any(isinstance(m, nn.LayerNorm) for m in agent.actor.modules())
+    # each hidden pre-activation has mean 0 and variance 1 over its units (scale 1, shift 0)
+    x = torch.randn(5, OBS + ACT)
+    net = agent.critic.q1.net
+    h = net[1](net[0](x))
+    assert torch.allclose(h.mean(-1), torch.zeros(5), atol=1e-5)
+    assert torch.allclose(h.var(-1, unbiased=False), torch.ones(5), atol=1e-3)
+    scale = net[1].weight.detach().clone()
+    batch = _batch([0.0, 0.0, 0.0])
+    stats = [agent.update(batch) for _ in range(3)][-1]
+    assert math.isfinite(stats["critic_loss"])
+    assert not torch.equal(net[1].weight.detach(), scale)  # the LayerNorm's scale is learned

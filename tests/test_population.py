@@ -246,6 +246,7 @@ def test_population_key(compose_cfg: Callable[..., DictConfig]) -> None:
     assert population_key(compose_cfg("agent=td3", "agent.backend=autograd")) is None
     assert population_key(compose_cfg("experiment=best", "agent.caps_temporal=0.1")) is None
     assert population_key(compose_cfg("agent.caps_spatial=0.1")) is None
+    assert population_key(compose_cfg("experiment=best", "network.critic_layer_norm=true")) is None
 
 
 def test_a_td3_sweep_is_planned_as_populations(compose_cfg: Callable[..., DictConfig]) -> None:

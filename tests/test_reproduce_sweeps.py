@@ -63,6 +63,7 @@ ADDED_OFF = {
     "env.task.obstacle_curriculum_episodes": 0,
     "trainer.candidate_actors": ("online",),
     "env.num_envs": 1,
+    "network.critic_layer_norm": False,
 }
 #: Keys that change what a run prints or logs, not what it learns.
 COSMETIC = {"trainer.progress", "trainer.eval_images"}

@@ -106,6 +106,19 @@ def test_td3_manual_matches_autograd() -> None:
     assert_same(ref, fast)
 
 
+@pytest.mark.parametrize("activation", ["tanh", "elu"])  # elu's backward reads its input
+@pytest.mark.parametrize("cls", [DDPG, TD3])
+def test_critic_layer_norm_manual_matches_autograd(cls: type[DDPG], activation: str) -> None:
+    ref, fast = pair(cls, activation=activation, critic_layer_norm=True)
+    assert any(isinstance(m, torch.nn.LayerNorm) for m in fast.critic.modules())
+    start = tensors(ref)
+    run_both(ref, fast, steps=7)
+    assert_same(ref, fast)
+    moved = tensors(ref)
+    norms = [k for k in moved if k.startswith("critic.") and ".net.1." in k]
+    assert norms and all(not torch.equal(moved[k], start[k]) for k in norms)  # scale, shift learn
+
+
 @pytest.mark.parametrize(
     "caps",
     [

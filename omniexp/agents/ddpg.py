@@ -75,10 +75,17 @@ def _check_unit_interval(key: str, value: float, *, closed_low: bool = False) ->
 class TwinCritic(nn.Module):
     """Two independent critics; forward returns the first (used by the actor loss)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str) -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int],
+        activation: str,
+        layer_norm: bool = False,
+    ) -> None:
         super().__init__()
-        self.q1 = Critic(obs_dim, act_dim, hidden, activation)
-        self.q2 = Critic(obs_dim, act_dim, hidden, activation)
+        self.q1 = Critic(obs_dim, act_dim, hidden, activation, layer_norm)
+        self.q2 = Critic(obs_dim, act_dim, hidden, activation, layer_norm)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.q1(obs, action)
@@ -123,6 +130,8 @@ class TD3:
             mean_B |mu(s) - mu(s')|^2 over replayed (s, s') and ``caps_spatial`` *
             mean_B |mu(s) - mu(s + n)|^2, n ~ N(0, ``caps_sigma``^2) per observation entry
             (torch's RNG). 0 (default): off, nothing computed or drawn.
+        critic_layer_norm: a LayerNorm before each hidden activation of the critics
+            (``network.critic_layer_norm``; not in populations).
     """
 
     def __init__(
@@ -147,6 +156,7 @@ class TD3:
         caps_temporal: float = 0.0,
         caps_spatial: float = 0.0,
         caps_sigma: float = 0.05,
+        critic_layer_norm: bool = False,
     ) -> None:
         for key, value in (
             ("caps_temporal", caps_temporal),
@@ -188,9 +198,9 @@ class TD3:
         # One critic is a plain Critic, two a TwinCritic: the state_dict keys of DDPG and TD3
         # checkpoints ("net.*", "q1.net.*") stay what they were.
         self.critic: nn.Module = (
-            Critic(obs_dim, act_dim, critic_hidden, activation)
+            Critic(obs_dim, act_dim, critic_hidden, activation, critic_layer_norm)
             if n_critics == 1
-            else TwinCritic(obs_dim, act_dim, critic_hidden, activation)
+            else TwinCritic(obs_dim, act_dim, critic_hidden, activation, critic_layer_norm)
         )
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self._critics, self._critic_targets = (

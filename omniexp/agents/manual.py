@@ -52,12 +52,25 @@ class FlatParams:
 
 
 @dataclass
+class _Norm:
+    """A ``LayerNorm`` over a layer's ``out`` units: scale and shift (out,) and their
+    gradients, views into :class:`FlatParams`."""
+
+    weight: Tensor
+    bias: Tensor
+    grad_weight: Tensor
+    grad_bias: Tensor
+    eps: float
+
+
+@dataclass
 class _Layer:
     weight: Tensor  # (out, in), a view into FlatParams.data
     bias: Tensor  # (out,)
     grad_weight: Tensor
     grad_bias: Tensor
     act: Activation
+    norm: _Norm | None = None  # a LayerNorm between the affine map and the activation
 
     def __post_init__(self) -> None:
         self.weight_t = self.weight.t()  # (in, out), the same storage
@@ -71,6 +84,10 @@ class Workspace:
     pre-activation, with its transpose ``dt``; ``gin`` (B, in) is the first layer's input
     gradient. Layer i's input gradient is written into ``d[i - 1]``.
 
+    A layer with a LayerNorm also keeps its normalised pre-activation ``y`` (B, out) (the
+    activation's input, overwritten by it where it runs in place) and the per-row ``mean`` and
+    ``rstd`` (B, 1) the LayerNorm backward needs; ``z`` stays the LayerNorm's input.
+
     A forward pass overwrites the buffers of the previous one: what it returns is valid until
     the next pass that uses this workspace.
     """
@@ -83,10 +100,42 @@ class Workspace:
             self.gin = torch.empty(batch, layers[0].weight.shape[1])
         self.x: list[Tensor] = list(self.z)  # placeholders until the first forward
         self.h: list[Tensor] = list(self.z)
+        self.y: list[Tensor] = list(self.z)
+        self.mean: list[Tensor] = list(self.z)
+        self.rstd: list[Tensor] = list(self.z)
+
+
+def _groups(net: nn.Sequential) -> list[tuple[nn.Linear, nn.LayerNorm | None, nn.Module]]:
+    """``net``'s layers as (Linear, optional LayerNorm, activation) groups."""
+    mods, groups, i = list(net), [], 0
+    while i < len(mods):
+        lin = mods[i]
+        norm = mods[i + 1] if i + 1 < len(mods) and isinstance(mods[i + 1], nn.LayerNorm) else None
+        j = i + (2 if norm is not None else 1)
+        if not isinstance(lin, nn.Linear) or j >= len(mods) or isinstance(mods[j], nn.Linear):
+            raise ValueError("manual backend: expected Linear, [LayerNorm,] activation groups")
+        groups.append((lin, norm, mods[j]))
+        i = j + 1
+    return groups
+
+
+def _norm(norm: nn.LayerNorm | None) -> _Norm | None:
+    if norm is None:
+        return None
+    if norm.weight is None or norm.bias is None or len(norm.normalized_shape) != 1:
+        raise ValueError("manual backend: a LayerNorm over one dimension with scale and shift")
+    assert norm.weight.grad is not None and norm.bias.grad is not None
+    return _Norm(
+        norm.weight.detach(), norm.bias.detach(), norm.weight.grad, norm.bias.grad, norm.eps
+    )
+
+
+_layer_norm_bw = torch.ops.aten.native_layer_norm_backward
 
 
 class MLPKernel:
-    """Forward / backward of an ``nn.Sequential`` of ``Linear``, activation pairs.
+    """Forward / backward of an ``nn.Sequential`` of ``Linear``, [``LayerNorm``,] activation
+    groups (LayerNorm: ``native_layer_norm`` and its backward, the kernels autograd runs).
 
     The kernel reads the layers' current weights (views, no copies) and writes weight
     gradients into the layers' ``.grad`` views. Shapes: input (B, in), output (B, out).
@@ -98,11 +147,8 @@ class MLPKernel:
     """
 
     def __init__(self, net: nn.Sequential, share: MLPKernel | None = None) -> None:
-        mods = list(net)
-        if len(mods) % 2 or not all(isinstance(m, nn.Linear) for m in mods[::2]):
-            raise ValueError("manual backend: expected Linear, activation pairs")
         self.layers: list[_Layer] = []
-        for lin, act in zip(mods[::2], mods[1::2], strict=True):
+        for lin, norm, act in _groups(net):
             if type(act) not in ACTIVATIONS:
                 raise ValueError(f"manual backend: unsupported activation {type(act).__name__}")
             assert isinstance(lin, nn.Linear) and lin.bias is not None
@@ -114,6 +160,7 @@ class MLPKernel:
                     lin.weight.grad,
                     lin.bias.grad,
                     ACTIVATIONS[type(act)],
+                    _norm(norm),
                 )
             )
         self._workspaces: dict[int, Workspace] = {}
@@ -136,7 +183,14 @@ class MLPKernel:
         addmm = torch.addmm
         for i, layer in enumerate(self.layers):
             ws.x[i] = x
-            x = layer.act.forward(addmm(layer.bias, x, layer.weight_t, out=ws.z[i]))
+            z = addmm(layer.bias, x, layer.weight_t, out=ws.z[i])
+            if layer.norm is not None:
+                n = layer.norm
+                z, ws.mean[i], ws.rstd[i] = torch.native_layer_norm(
+                    z, (z.shape[1],), n.weight, n.bias, n.eps
+                )
+                ws.y[i] = z
+            x = layer.act.forward(z)
             ws.h[i] = x
         return x
 
@@ -150,7 +204,24 @@ class MLPKernel:
         for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
             d = ws.d[i]
-            grad = layer.act.grad(grad, ws.z[i], ws.h[i], d)
+            if layer.norm is not None:
+                n = layer.norm
+                grad = layer.act.grad(grad, ws.y[i], ws.h[i], d)
+                grad, grad_scale, grad_shift = _layer_norm_bw(
+                    grad,
+                    ws.z[i],
+                    (grad.shape[1],),
+                    ws.mean[i],
+                    ws.rstd[i],
+                    n.weight,
+                    n.bias,
+                    [True, params, params],
+                )
+                if params:
+                    n.grad_weight.copy_(grad_scale)
+                    n.grad_bias.copy_(grad_shift)
+            else:
+                grad = layer.act.grad(grad, ws.z[i], ws.h[i], d)
             if params:
                 mm(ws.dt[i] if grad is d else grad.t(), ws.x[i], out=layer.grad_weight)
                 tsum(grad, 0, out=layer.grad_bias)

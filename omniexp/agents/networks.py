@@ -30,14 +30,20 @@ def mlp(
     activation: str = "tanh",
     output_activation: str = "identity",
     key: str = "network",
+    layer_norm: bool = False,
 ) -> nn.Sequential:
-    """Dense layers ``in_dim -> hidden... -> out_dim`` with ``activation`` between them."""
+    """Dense layers ``in_dim -> hidden... -> out_dim`` with ``activation`` between them;
+    ``layer_norm``: a ``LayerNorm`` (learned scale and shift) between each hidden layer and its
+    activation (Ba et al. 2016; in the critic, Ball et al. 2023, RLPD)."""
     layers: list[nn.Module] = []
     last = in_dim
     for width in hidden:
         if int(width) < 1:
             raise ValueError(f"{key}.hidden: layer sizes must be >= 1, got {list(hidden)}")
-        layers += [nn.Linear(last, int(width)), _activation(activation, f"{key}.activation")]
+        layers.append(nn.Linear(last, int(width)))
+        if layer_norm:
+            layers.append(nn.LayerNorm(int(width)))
+        layers.append(_activation(activation, f"{key}.activation"))
         last = int(width)
     layers += [nn.Linear(last, out_dim), _activation(output_activation, f"{key}.output_activation")]
     return nn.Sequential(*layers)
@@ -67,7 +73,8 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     """Action value: (state (B, obs_dim), action (B, act_dim)) -> Q (B, 1).
 
-    Paper Table 2: (3 + 3) -> 32 -> 256 -> 32 -> 1, tanh, linear output.
+    Paper Table 2: (3 + 3) -> 32 -> 256 -> 32 -> 1, tanh, linear output. ``layer_norm``:
+    a LayerNorm before each hidden activation (not in the paper).
     """
 
     def __init__(
@@ -76,9 +83,18 @@ class Critic(nn.Module):
         act_dim: int,
         hidden: Sequence[int] = (32, 256, 32),
         activation: str = "tanh",
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
-        self.net = mlp(obs_dim + act_dim, hidden, 1, activation, "identity", key="network.critic")
+        self.net = mlp(
+            obs_dim + act_dim,
+            hidden,
+            1,
+            activation,
+            "identity",
+            key="network.critic",
+            layer_norm=layer_norm,
+        )
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs, action], dim=-1))

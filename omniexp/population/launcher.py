@@ -4,9 +4,9 @@ An ordinary ``-m`` sweep's jobs are grouped by :func:`population_key`: jobs whos
 agree in everything but :data:`VARYING` (seed, env, reward, termination, exploration noise,
 learning rates) train together as one population of at most ``population_size`` members
 (:class:`~omniexp.population.trainer.PopulationTrainer`; DDPG and TD3 alike); every other
-job (:func:`population_key`'s ``None``: the autograd backend, CAPS terms, ``trainer.resume``,
-a job already done under ``trainer.skip_done``; or a group of one) runs as usual through
-Hydra's ``run_job``. Populations and single jobs are spread over
+job (:func:`population_key`'s ``None``: the autograd backend, CAPS terms, a critic LayerNorm,
+``trainer.resume``, a job already done under ``trainer.skip_done``; or a group of one) runs as
+usual through Hydra's ``run_job``. Populations and single jobs are spread over
 ``processes`` forked worker processes (one per core; 1 = in this process).
 
 Each member still goes through ``run_job`` for its directory, ``.hydra/`` files and job log,
@@ -70,7 +70,8 @@ def _done(config: DictConfig) -> bool:
 def population_key(config: DictConfig) -> str | None:
     """Equal strings for sweep jobs that can train in one population; ``None`` for a job that
     runs alone: an agent other than DDPG / TD3, the autograd backend, CAPS terms
-    (``agent.caps_temporal`` / ``caps_spatial`` > 0), ``trainer.resume``, or a job already
+    (``agent.caps_temporal`` / ``caps_spatial`` > 0), ``network.critic_layer_norm``,
+    ``trainer.resume``, or a job already
     done under ``trainer.skip_done``. ``config`` is a job's sweep config (with its ``hydra``
     node, current in HydraConfig)."""
     task: dict[str, Any] = {
@@ -83,6 +84,8 @@ def population_key(config: DictConfig) -> str | None:
     if agent.get("_target_") not in POPULATION_AGENTS or agent.get("backend", "manual") != "manual":
         return None
     if agent.get("caps_temporal") or agent.get("caps_spatial"):
+        return None
+    if (task.get("network") or {}).get("critic_layer_norm"):
         return None
     if trainer.get("resume") or (trainer.get("skip_done") and _done(config)):
         return None

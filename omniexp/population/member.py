@@ -159,6 +159,8 @@ def _build(cfg: DictConfig, run_dir: Path, started: float, lock: RunLock) -> Mem
         raise ConfigError(
             "agent: a population trains DDPG / TD3 with backend manual and no CAPS terms only"
         )
+    if cfg.network.get("critic_layer_norm"):
+        raise ConfigError("network.critic_layer_norm: a population trains no LayerNorm; false")
     container = cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True))
     write_resolved_config(run_dir, cfg)
     write_json(run_dir / "layout.json", layout_record(cfg, env))

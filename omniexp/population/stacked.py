@@ -168,6 +168,8 @@ class StackedMLP:
         self.layers: list[_StackedLayer] = []
         offset = 0
         for layer in template.layers:
+            if layer.norm is not None:
+                raise ValueError("population: network.critic_layer_norm is not supported")
             out, inp = layer.weight.shape
             n = out * inp
             self.layers.append(

@@ -75,6 +75,7 @@ ADDED_KEYS: dict[str, Any] = {
     "env.num_envs": 1,
     "trainer.candidate_actors": ("online",),
     "network.critic_layer_norm": False,
+    "state.sense_walls": False,
 }
 
 

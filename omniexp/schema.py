@@ -87,10 +87,12 @@ class GoalStateConfig(StateConfig):
 
 @dataclass
 class ObstacleStateConfig(GoalStateConfig):
-    """A state that senses the nearest obstacles: how many, and the range [m]."""
+    """A state that senses the nearest obstacles: how many, and the range [m]; and, with
+    ``sense_walls``, the nearest edge of the map."""
 
     n_obstacles: int = 2
     sensing_range: float = 2.0
+    sense_walls: bool = False
 
 
 @dataclass

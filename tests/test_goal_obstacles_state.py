@@ -34,6 +34,24 @@ def test_nearest_obstacle_is_sensed_in_the_robot_frame() -> None:
     np.testing.assert_allclose(obs[8:11], 0.0)
 
 
+def test_nearest_wall_is_sensed_in_the_robot_frame() -> None:
+    env = _env(sensing_range=2.0, sense_walls=True)
+    assert env.state_def.names[-3:] == ("wall_dx", "wall_dy", "wall_near")
+    r = env.world.robot_radius
+    # 0.8 m from the top edge (y = 10), 1.5 m from the right one; heading 90 deg: world +y is
+    # the robot's +x
+    obs, _ = env.reset(options={"start": (8.5, 9.2, 90.0)})
+    gap = 10.0 - 9.2 - r
+    np.testing.assert_allclose(obs[-3:], [gap, 0.0, 1.0 - gap / 2.0], atol=1e-6)
+    # heading 0: the top edge is to the robot's left (+y)
+    obs, _ = env.reset(options={"start": (8.5, 9.2, 0.0)})
+    np.testing.assert_allclose(obs[-3:], [0.0, gap, 1.0 - gap / 2.0], atol=1e-6)
+    # the map's centre is 5 m from every edge: beyond range, zeros
+    obs, _ = env.reset(options={"start": (5.0, 5.0, 30.0)})
+    np.testing.assert_allclose(obs[-3:], 0.0)
+    assert env.observation_space.shape == (5 + 3 * 2 + 3,)
+
+
 def test_obstacles_are_sorted_nearest_first() -> None:
     env = _env(sensing_range=10.0)
     obs, _ = env.reset(options={"start": (2.0, 6.0, 0.0)})

@@ -64,6 +64,7 @@ ADDED_OFF = {
     "trainer.candidate_actors": ("online",),
     "env.num_envs": 1,
     "network.critic_layer_norm": False,
+    "state.sense_walls": False,
 }
 #: Keys that change what a run prints or logs, not what it learns.
 COSMETIC = {"trainer.progress", "trainer.eval_images"}

@@ -388,6 +388,7 @@ def test_batched_states_equal_scalar_on_their_own_worlds(normalize: bool) -> Non
         GoalRelativeState(normalize, fine_position_scale=0.05, fine_orientation_scale_deg=2.0),
         GoalObstaclesState(normalize, n_obstacles=3, sensing_range=1.5),
         GoalObstaclesState(normalize, n_obstacles=6, sensing_range=20.0),
+        GoalObstaclesState(normalize, n_obstacles=2, sensing_range=1.5, sense_walls=True),
     ]
     for state in states:
         state.bind(worlds[0])

@@ -10,3 +10,4 @@ fine_position_scale: 0.0         # m; > 0 adds tanh(offset / scale) features (0:
 fine_orientation_scale_deg: 0.0  # deg; > 0 adds tanh(dtheta / scale)
 n_obstacles: 2
 sensing_range: 2.0
+sense_walls: false               # + the nearest map edge (dx, dy, near) within range

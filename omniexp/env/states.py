@@ -336,6 +336,11 @@ class GoalObstaclesState(GoalRelativeState):
     Per obstacle, nearest first: the vector to its nearest surface point in the robot frame,
     of length min(gap, ``sensing_range``) [m] (gap = clearance between the discs), and the
     proximity max(0, 1 - gap / ``sensing_range``). Missing obstacles read (0, 0, 0).
+
+    ``sense_walls``: three more entries, the same for the nearest edge of the map (gap = the
+    robot disc's clearance to it; (0, 0, 0) beyond ``sensing_range``). The goal-relative
+    entries give the robot's (x, y) but not its heading, so without them the direction of a
+    wall in the robot frame, where the wheel speeds act, is not observed.
     """
 
     def __init__(
@@ -345,24 +350,29 @@ class GoalObstaclesState(GoalRelativeState):
         sensing_range: float = 2.0,
         fine_position_scale: float = 0.0,
         fine_orientation_scale_deg: float = 0.0,
+        sense_walls: bool = False,
     ) -> None:
         if n_obstacles < 1:
             raise ValueError(f"state.n_obstacles: must be >= 1, got {n_obstacles}")
         if not sensing_range > 0:
             raise ValueError(f"state.sensing_range: must be > 0, got {sensing_range}")
         self.n_obstacles, self.sensing_range = int(n_obstacles), float(sensing_range)
+        self.sense_walls = bool(sense_walls)
         self._obstacles: list[tuple[float, float, float]] = []
         self._robot_radius = 0.0
+        self._map = (0.0, 0.0)  # width, height [m]
         super().__init__(normalize, fine_position_scale, fine_orientation_scale_deg)
 
     def extra_names(self) -> tuple[str, ...]:
-        return tuple(
+        names = tuple(
             f"obstacle{i}_{k}" for i in range(self.n_obstacles) for k in ("dx", "dy", "near")
         )
+        return names + (("wall_dx", "wall_dy", "wall_near") if self.sense_walls else ())
 
     def sense(self, world: World) -> None:
         self._obstacles = [(float(x), float(y), float(r)) for x, y, r in world.obstacles.tolist()]
         self._robot_radius = float(world.robot_radius)
+        self._map = (float(world.width), float(world.height))
 
     def _raw(
         self, x: float, y: float, theta: float, target: tuple[float, float, float]
@@ -388,6 +398,22 @@ class GoalObstaclesState(GoalRelativeState):
                 length * (-s * ux + c * uy),
                 1.0 - max(gap, 0.0) / rng,
             ]
+        if self.sense_walls:
+            width, height = self._map
+            r = self._robot_radius
+            # left, right, bottom, top: clearance [m] and the outward unit vector
+            gap, ux, uy = min(
+                (x - r, -1.0, 0.0),
+                (width - x - r, 1.0, 0.0),
+                (y - r, 0.0, -1.0),
+                (height - y - r, 0.0, 1.0),
+                key=lambda wall: wall[0],
+            )
+            if gap > rng:
+                out += [0.0, 0.0, 0.0]
+            else:
+                length = max(gap, 0.0)
+                out += [length * (c * ux + s * uy), length * (-s * ux + c * uy), 1.0 - length / rng]
         return out
 
     def _raw_batch(
@@ -420,13 +446,38 @@ class GoalObstaclesState(GoalRelativeState):
         missing = self.n_obstacles - sensed.shape[1]  # fewer obstacles than sensed slots
         columns = np.stack(out, axis=1)
         flat = sensed.reshape(len(x), -1)
-        return np.concatenate([columns, flat, np.zeros((len(x), 3 * missing))], axis=1)
+        parts = [columns, flat, np.zeros((len(x), 3 * missing))]
+        if self.sense_walls:
+            parts.append(self._walls_batch(x, y, c[:, 0], s[:, 0], worlds))
+        return np.concatenate(parts, axis=1)
+
+    def _walls_batch(
+        self, x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray, worlds: WorldBatch
+    ) -> np.ndarray:
+        """The nearest map edge's (dx, dy, near) of N robots, (N, 3), as :meth:`_raw`."""
+        r, rng = worlds.robot_radius, self.sensing_range
+        gaps = np.stack([x - r, worlds.width - x - r, y - r, worlds.height - y - r], axis=1)
+        nearest = np.argmin(gaps, axis=1)  # the first of equal gaps, as min() in _raw
+        gap = gaps[np.arange(len(x)), nearest]
+        ux = np.array([-1.0, 1.0, 0.0, 0.0])[nearest]
+        uy = np.array([0.0, 0.0, -1.0, 1.0])[nearest]
+        seen = gap <= rng
+        length = np.where(seen, np.maximum(gap, 0.0), 0.0)
+        return np.stack(
+            [
+                np.where(seen, length * (c * ux + s * uy), 0.0),
+                np.where(seen, length * (-s * ux + c * uy), 0.0),
+                np.where(seen, 1.0 - length / rng, 0.0),
+            ],
+            axis=1,
+        )
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = super()._bounds(world)
         rng = self.sensing_range
         per_low, per_high = [-rng, -rng, 0.0], [rng, rng, 1.0]
+        sensed = self.n_obstacles + int(self.sense_walls)
         return (
-            np.concatenate([low, per_low * self.n_obstacles]),
-            np.concatenate([high, per_high * self.n_obstacles]),
+            np.concatenate([low, per_low * sensed]),
+            np.concatenate([high, per_high * sensed]),
         )

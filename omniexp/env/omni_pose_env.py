@@ -83,6 +83,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``goal_obstacles``| goal_relative, then per nearest obstacle      | as goal_relative;     |
     |                   | (``n_obstacles``): the body-frame vector to   | +-sensing_range; 0..1 |
     |                   | its surface (<= range) [m], a proximity       |                       |
+    |                   | (+ with ``sense_walls`` the same for the      |                       |
+    |                   | nearest map edge)                             |                       |
 
     ## Action space
 

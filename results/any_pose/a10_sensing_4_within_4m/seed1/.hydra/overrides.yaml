@@ -1,0 +1,4 @@
+- experiment=any_pose
+- state.n_obstacles=4
+- state.sensing_range=4.0
+- seed=1

@@ -142,8 +142,14 @@ def ray(session: nox.Session) -> None:
 @nox.session(python=PYTHON)
 def bench(session: nox.Session) -> None:
     """Training speed vs Stable-Baselines3 DDPG, same work (benchmarks/README.md): the loop
-    and its parts, the FLOP bounds, and end to end (three rounds of full default runs)."""
+    and its parts, the FLOP bounds, and end to end (three rounds of full default runs).
+
+    ``nox -s bench -- solve [options]``: only the time to solve against the SB3 peer
+    (benchmarks/bench_solve.py; hours)."""
     install(session)
+    if session.posargs[:1] == ["solve"]:
+        session.run("python", "benchmarks/bench_solve.py", *session.posargs[1:])
+        return
     session.run("python", "benchmarks/bench_env.py")
     session.run("python", "benchmarks/bench_train.py", *session.posargs)
     session.run("python", "benchmarks/bench_bounds.py")

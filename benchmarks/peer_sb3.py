@@ -28,6 +28,15 @@ has none; the observation is already scaled). ``--net-arch`` / ``--batch-size`` 
 the zoo values (recorded in ``peer.json``); the zoo nets cost about 7 env steps/s on one
 thread of this machine, [256, 256] with batch 256 about 35-60.
 
+``--experiment`` picks another preset's task (e.g. ``paper_map_any_start``: the paper's map
+and target from random starts). ``--eval-interval N`` runs the run's *validation* set (the
+``trainer.eval_episodes`` episodes an omniexp run of that config validates on, from
+``trainer.eval_seed``) greedily every N env steps into ``evaluations.jsonl`` (``step``,
+``wall_time_s`` since training began, counting the validations, and the ``val_*`` rates);
+``--stop-at RATE`` ends training at the first validation within goal at >= RATE,
+``--max-minutes M`` after M minutes of wall time (``metrics.json`` ``stopped``: ``rate``,
+``time`` or ``budget``). benchmarks/bench_solve.py reads them.
+
 The run folder ``--out``: ``resolved_config.yaml`` (the episodes' config: ``omniexp.evaluate``
 rebuilds the test set from it, ``trainer.test_episodes`` episodes from ``trainer.test_seed``),
 ``model.zip``, ``peer.json`` (algorithm, hyperparameters, their source), ``metrics.json``
@@ -43,6 +52,7 @@ import json
 import shutil
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -72,14 +82,16 @@ ZOO_PARKING: dict[str, Any] = {
 HER = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
 
 
-def compose_config(seed: int, steps: int | None, overrides: list[str]) -> DictConfig:
-    """``experiment=any_pose`` with ``seed`` and the budget (``trainer.total_steps``)."""
+def compose_config(
+    seed: int, steps: int | None, overrides: list[str], experiment: str = "any_pose"
+) -> DictConfig:
+    """``experiment`` (any_pose) with ``seed`` and the budget (``trainer.total_steps``)."""
     register_resolvers()
     budget = [] if steps is None else [f"trainer.total_steps={steps}"]
     with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
         cfg = compose(
             config_name="config",
-            overrides=["experiment=any_pose", f"seed={seed}", *budget, *overrides],
+            overrides=[f"experiment={experiment}", f"seed={seed}", *budget, *overrides],
         )
     validate(cfg)
     return cfg
@@ -103,9 +115,72 @@ def hyperparameters(cfg: DictConfig, net_arch: list[int] | None, batch: int | No
     }
 
 
-def train_peer(cfg: DictConfig, out: Path, hp: dict[str, Any]) -> dict[str, Any]:
-    """Train SAC + HER for ``trainer.total_steps`` env steps; write the model, peer.json and
-    metrics.json into ``out``; return the metrics."""
+@dataclass
+class Validation:
+    """When to validate and when to stop (see the module docstring); 0 / None: never."""
+
+    interval: int = 0
+    stop_at: float | None = None
+    max_minutes: float | None = None
+
+
+def validation_callback(cfg: DictConfig, out: Path, plan: Validation) -> Any:
+    """An SB3 callback that runs ``cfg``'s validation episodes (omniexp's protocol: the same
+    episodes, rules and tolerance as an omniexp run's ``val_*``) every ``plan.interval`` env
+    steps, appends them to ``out/evaluations.jsonl`` and stops training as ``plan`` says;
+    its ``stopped`` is ``rate``, ``time`` or ``budget``."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from omniexp.build import goal_observer, make_env
+    from omniexp.env.tasks import episode_set
+    from omniexp.evaluate import GoalPolicy
+    from omniexp.train.protocol import Tolerance, run_set
+
+    t = cfg.trainer
+    env = make_env(cfg, evaluation=True)
+    tasks = episode_set(
+        env.task_distribution,
+        env.configured_task,
+        int(t.eval_seed),
+        int(t.eval_episodes),
+        "validation",
+    )
+    tol = Tolerance(float(t.goal_position_tol), float(t.goal_orientation_tol_deg))
+    observer = goal_observer(cfg)
+    log = out / "evaluations.jsonl"
+
+    class ValidationCallback(BaseCallback):
+        stopped = "budget"
+
+        def _on_training_start(self) -> None:
+            self.started = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            if plan.interval and self.num_timesteps % plan.interval == 0:
+                policy = GoalPolicy(self.model, env, observer)
+                summary, _ = run_set(env, policy, tasks, tol)
+                row = {"step": int(self.num_timesteps)}
+                row["wall_time_s"] = time.perf_counter() - self.started
+                row |= {f"val_{k}": v for k, v in summary.items()}
+                with log.open("a") as f:
+                    f.write(json.dumps(row) + "\n")
+                if plan.stop_at is not None and summary["within_goal_rate"] >= plan.stop_at:
+                    self.stopped = "rate"
+                    return False
+            limit = None if plan.max_minutes is None else 60.0 * plan.max_minutes
+            if limit is not None and time.perf_counter() - self.started >= limit:
+                self.stopped = "time"
+                return False
+            return True
+
+    return ValidationCallback()
+
+
+def train_peer(
+    cfg: DictConfig, out: Path, hp: dict[str, Any], plan: Validation | None = None
+) -> dict[str, Any]:
+    """Train SAC + HER for ``trainer.total_steps`` env steps (or until ``plan`` stops it);
+    write the model, peer.json and metrics.json into ``out``; return the metrics."""
     import torch
     from stable_baselines3 import SAC, HerReplayBuffer
 
@@ -123,8 +198,9 @@ def train_peer(cfg: DictConfig, out: Path, hp: dict[str, Any]) -> dict[str, Any]
         verbose=0,
         **copy.deepcopy(hp),  # SB3 adds its defaults to policy_kwargs
     )
+    callback = validation_callback(cfg, out, plan) if plan is not None else None
     started = time.perf_counter()
-    model.learn(total_timesteps=steps)
+    model.learn(total_timesteps=steps, callback=callback)
     wall = time.perf_counter() - started
     model.save(out / "model.zip")
     metrics = {
@@ -132,6 +208,7 @@ def train_peer(cfg: DictConfig, out: Path, hp: dict[str, Any]) -> dict[str, Any]
         "wall_time_s": wall,
         "steps_per_s": model.num_timesteps / wall if wall > 0 else float("nan"),
         "seed": seed,
+        "stopped": callback.stopped if callback is not None else "budget",
     }
     write_json(out / "metrics.json", metrics)
     return metrics
@@ -159,6 +236,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--net-arch", type=_net_arch, help="e.g. 256,256 (zoo: 512,512,512)")
     parser.add_argument("--batch-size", type=int, help="(zoo: 512)")
     parser.add_argument("--overwrite", action="store_true", help="replace a peer in --out")
+    parser.add_argument("--experiment", default="any_pose", help="the task's preset (any_pose)")
+    parser.add_argument("--eval-interval", type=int, default=0, help="validate every N steps")
+    parser.add_argument("--stop-at", type=float, help="stop at this validation within-goal rate")
+    parser.add_argument("--max-minutes", type=float, help="stop after this much wall time")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of the episodes' config")
     args = parser.parse_args(argv)
     try:
@@ -166,11 +247,19 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--steps: must be >= 1, got {args.steps}")
         if args.batch_size is not None and args.batch_size < 1:
             raise ConfigError(f"--batch-size: must be >= 1, got {args.batch_size}")
+        if args.eval_interval < 0:
+            raise ConfigError(f"--eval-interval: must be >= 0, got {args.eval_interval}")
+        if args.stop_at is not None and not (0 < args.stop_at <= 1 and args.eval_interval):
+            raise ConfigError(
+                f"--stop-at: must be in (0, 1] with --eval-interval > 0, got {args.stop_at}"
+            )
+        if args.max_minutes is not None and not args.max_minutes > 0:
+            raise ConfigError(f"--max-minutes: must be > 0, got {args.max_minutes}")
         if (args.out / "model.zip").exists():
             if not args.overwrite:
                 raise ConfigError(f"--out: {args.out} holds a peer; pass --overwrite")
             shutil.rmtree(args.out)
-        cfg = compose_config(args.seed, args.steps, args.overrides)
+        cfg = compose_config(args.seed, args.steps, args.overrides, args.experiment)
         hp = hyperparameters(cfg, args.net_arch, args.batch_size)
         args.out.mkdir(parents=True, exist_ok=True)
         write_resolved_config(args.out, cfg)
@@ -178,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error_line(exc)}", file=sys.stderr)
         return 2
     print(f"peer: SAC + HER, {cfg.trainer.total_steps} env steps, seed {cfg.seed} -> {args.out}")
-    metrics = train_peer(cfg, args.out, hp)
+    plan = Validation(args.eval_interval, args.stop_at, args.max_minutes)
+    metrics = train_peer(cfg, args.out, hp, plan)
     rate = f"{metrics['wall_time_s']:.1f} s ({metrics['steps_per_s']:.1f} steps/s)"
     print(f"trained: {metrics['env_steps']} env steps in {rate}; evaluating")
     from omniexp.evaluate import main as evaluate

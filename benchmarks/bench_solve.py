@@ -1,0 +1,185 @@
+"""Time to solve: wall time and env steps until the validation within-goal rate reaches a
+target, omniexp's configuration against the SB3 peer, one after the other on one machine.
+
+``python benchmarks/bench_solve.py [--tasks any_pose paper_map_any_start] [--seed S]
+[--target 0.9] [--peer-max-minutes M] [--peer-net 256,256] [--peer-batch 256] [--keep DIR]
+[--out FILE] [OVERRIDES...]`` (``nox -s bench -- solve [...]``). Hours: each peer runs up
+to ``--peer-max-minutes`` (240) per task.
+
+Per task (an ``experiment=`` preset), in fresh processes:
+
+* ``omniexp``: ``python -m omniexp.run experiment=TASK seed=S`` with the preset's budget and
+  evaluation schedule. Its validation rate is the shipped candidate's (``target_val_*`` for a
+  run that ships the target actor, ``val_*`` for the online actor, the better of the two when
+  both are candidates); its time is the TensorBoard event of that evaluation less the run's
+  first event (training and every evaluation before it counted).
+* ``sb3``: benchmarks/peer_sb3.py (SAC + HER, the RL Zoo's parking-v0 values) on the same
+  task, validated on the same episodes at omniexp's ``trainer.eval_interval``, stopped at
+  the target rate, at omniexp's budget or after ``--peer-max-minutes``.
+
+The result per task: the first (env steps, seconds) at which each reached the target, and
+the ratio of the seconds; a side that never reached it is reported with the steps and
+seconds it ran, and the ratio then is a bound (``>`` when only the peer failed). One seed
+per task: a time to solve is one run's, not a statistic over seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parent
+
+
+def first_crossing(rows: list[dict[str, Any]], target: float) -> dict[str, Any] | None:
+    """The first row (``step``, ``wall_time_s``, ``rate``) whose rate is >= ``target``."""
+    return next((r for r in rows if r["rate"] >= target), None)
+
+
+def omniexp_rows(run_dir: Path) -> list[dict[str, Any]]:
+    """A finished omniexp run's evaluations: step, seconds since its first TensorBoard
+    event, and the within-goal rate of its shipped candidate on the validation set."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
+    candidates = list(cfg.trainer.get("candidate_actors", ["online"]))
+    tags = {"online": "eval/val_within_goal_rate", "target": "eval/target_val_within_goal_rate"}
+    (events,) = sorted((run_dir / "tb").glob("events.*"))
+    acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
+    acc.Reload()
+    start = acc.FirstEventTimestamp()
+    series = [{e.step: e for e in acc.Scalars(tags[c])} for c in candidates]
+    rows = []
+    for step in sorted(series[0]):
+        best = max((s[step] for s in series if step in s), key=lambda e: e.value)
+        rows.append({"step": step, "wall_time_s": best.wall_time - start, "rate": best.value})
+    return rows
+
+
+def run_omniexp(task: str, seed: int, out: Path, overrides: list[str]) -> dict[str, Any]:
+    """``python -m omniexp.run experiment=TASK seed=S [overrides]`` into ``out``; its rows
+    and totals."""
+    cmd = [
+        sys.executable, "-m", "omniexp.run", f"experiment={task}", f"seed={seed}", *overrides,
+        "trainer.progress=false", f"hydra.run.dir={out}",
+    ]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    metrics = json.loads((out / "metrics.json").read_text())
+    cfg = OmegaConf.load(out / "resolved_config.yaml")
+    return {
+        "rows": omniexp_rows(out),
+        "env_steps": int(metrics["env_steps"]),
+        "wall_time_s": float(metrics["wall_time_s"]),
+        "eval_interval": int(cfg.trainer.eval_interval),
+    }
+
+
+def run_peer(
+    task: str, seed: int, out: Path, interval: int, target: float, minutes: float, extra: list
+) -> dict[str, Any]:
+    """benchmarks/peer_sb3.py on ``task``, validated every ``interval`` steps, stopped at
+    ``target`` or after ``minutes``; ``extra``: its further arguments (options, then Hydra
+    overrides); its rows and totals."""
+    cmd = [
+        sys.executable, str(ROOT / "peer_sb3.py"), "--experiment", task, "--seed", str(seed),
+        "--out", str(out), "--eval-interval", str(interval), "--stop-at", str(target),
+        "--max-minutes", str(minutes), *extra,
+    ]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    metrics = json.loads((out / "metrics.json").read_text())
+    log = out / "evaluations.jsonl"
+    lines = log.read_text().splitlines() if log.exists() else []
+    rows = [json.loads(line) for line in lines]
+    return {
+        "rows": [
+            {"step": r["step"], "wall_time_s": r["wall_time_s"], "rate": r["val_within_goal_rate"]}
+            for r in rows
+        ],
+        "env_steps": int(metrics["env_steps"]),
+        "wall_time_s": float(metrics["wall_time_s"]),
+        "stopped": metrics["stopped"],
+    }
+
+
+def compare(omniexp: dict[str, Any], sb3: dict[str, Any], target: float) -> dict[str, Any]:
+    """Each side's first crossing and the ratio of their seconds (``ratio_kind``: ``=``
+    both reached the target, ``>`` only omniexp did, ``<`` only the peer, ``none``)."""
+    hit = {name: first_crossing(side["rows"], target) for name, side in (
+        ("omniexp", omniexp), ("sb3", sb3))}  # fmt: skip
+    o, s = hit["omniexp"], hit["sb3"]
+    if o and s:
+        kind, ratio = "=", s["wall_time_s"] / o["wall_time_s"]
+    elif o:
+        kind, ratio = ">", sb3["wall_time_s"] / o["wall_time_s"]
+    elif s:
+        kind, ratio = "<", s["wall_time_s"] / omniexp["wall_time_s"]
+    else:
+        kind, ratio = "none", float("nan")
+    return {"first_crossing": hit, "ratio_kind": kind, "sb3_over_omniexp_seconds": ratio}
+
+
+def _cell(side: dict[str, Any], hit: dict[str, Any] | None) -> str:
+    if hit is None:
+        return f"not reached ({side['env_steps']} steps, {side['wall_time_s'] / 60:.1f} min)"
+    return f"{hit['step']} steps, {hit['wall_time_s'] / 60:.1f} min"
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=["paper_map_any_start", "any_pose"])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--target", type=float, default=0.9, help="validation rate (0.9)")
+    parser.add_argument("--peer-max-minutes", type=float, default=240.0, help="(240)")
+    parser.add_argument("--peer-net", default="256,256", help="peer nets (zoo: 512,512,512)")
+    parser.add_argument("--peer-batch", type=int, default=256, help="peer batch (zoo: 512)")
+    parser.add_argument("--keep", type=Path, help="keep the run folders under this folder")
+    parser.add_argument("--out", default="benchmarks/results/solve.json", help="JSON path")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of both sides' config")
+    args = parser.parse_args(argv)
+    if not 0 < args.target <= 1 or args.peer_max_minutes <= 0:
+        parser.error("--target: must be in (0, 1]; --peer-max-minutes: must be > 0")
+    sys.path.insert(0, str(ROOT))
+    from bench_vector_env import cpu_name
+
+    peer_extra = ["--net-arch", args.peer_net, "--batch-size", str(args.peer_batch)]
+    result: dict[str, Any] = {
+        "command": " ".join(["bench_solve.py", *(argv if argv is not None else sys.argv[1:])]),
+        "cpu": cpu_name(),
+        "target": args.target,
+        "seed": args.seed,
+        "tasks": {},
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        base = args.keep or Path(tmp)
+        for task in args.tasks:
+            folder = base / f"{task}_seed{args.seed}"
+            omniexp = run_omniexp(task, args.seed, folder / "omniexp", args.overrides)
+            sb3 = run_peer(
+                task, args.seed, folder / "sb3", omniexp["eval_interval"], args.target,
+                args.peer_max_minutes, [*peer_extra, *args.overrides],
+            )  # fmt: skip
+            row = {"omniexp": omniexp, "sb3": sb3, **compare(omniexp, sb3, args.target)}
+            result["tasks"][task] = row
+            hit = row["first_crossing"]
+            print(
+                f"{task}: omniexp {_cell(omniexp, hit['omniexp'])}; "
+                f"SB3 SAC+HER {_cell(sb3, hit['sb3'])}; SB3 / omniexp seconds "
+                f"{row['ratio_kind']} {row['sb3_over_omniexp_seconds']:.1f}",
+                flush=True,
+            )
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(f"CPU: {result['cpu']}; written: {out}")
+    return result
+
+
+if __name__ == "__main__":
+    main()

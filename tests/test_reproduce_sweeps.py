@@ -80,6 +80,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A8", "a8_16_robots"),
         ("ANY_POSE_A9", "a9_2m_robot_steps"),
         ("ANY_POSE_A10", "a10_sensing_4_within_4m"),
+        ("ANY_POSE_A12", "a12_critic_layer_norm"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

@@ -1,0 +1,3 @@
+- experiment=any_pose
+- network.critic_layer_norm=true
+- seed=0

@@ -12,7 +12,7 @@ import pytest
 from conftest import CONF, ROOT, sweep_jobs
 from hydra import compose, initialize_config_dir
 
-from omniexp.config import job_dir, validate
+from omniexp.config import job_dir, register_resolvers, validate
 from omniexp.runfiles import flatten_config
 
 
@@ -80,6 +80,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A8", "a8_16_robots"),
         ("ANY_POSE_A9", "a9_2m_robot_steps"),
         ("ANY_POSE_A10", "a10_sensing_4_within_4m"),
+        ("ANY_POSE_A11", "a11_gamma_0995"),
         ("ANY_POSE_A12", "a12_critic_layer_norm"),
     ],
 )
@@ -88,6 +89,7 @@ def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, fo
     run (results/any_pose) trained with, although the preset has moved on since."""
     from omegaconf import OmegaConf
 
+    register_resolvers()  # the schemas, also when this test runs alone
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose("config", overrides=["experiment=any_pose", *getattr(NOXFILE, recipe)])
     now = flatten_config(OmegaConf.to_container(cfg, resolve=True))

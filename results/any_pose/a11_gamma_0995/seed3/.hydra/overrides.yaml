@@ -1,0 +1,3 @@
+- experiment=any_pose
+- agent.gamma=0.995
+- seed=3

@@ -82,6 +82,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A10", "a10_sensing_4_within_4m"),
         ("ANY_POSE_A11", "a11_gamma_0995"),
         ("ANY_POSE_A12", "a12_critic_layer_norm"),
+        ("ANY_POSE_A13", "a13_sense_walls"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

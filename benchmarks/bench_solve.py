@@ -82,7 +82,7 @@ def run_omniexp(task: str, seed: int, out: Path, overrides: list[str]) -> dict[s
 
 
 def run_peer(
-    task: str, seed: int, out: Path, interval: int, target: float, minutes: float, extra: list
+    task: str, seed: int, out: Path, interval: int, target: float, minutes: float, extra: list[str]
 ) -> dict[str, Any]:
     """benchmarks/peer_sb3.py on ``task``, validated every ``interval`` steps, stopped at
     ``target`` or after ``minutes``; ``extra``: its further arguments (options, then Hydra

@@ -329,6 +329,32 @@ class GoalRelativeState(StateDefinition):
         )
 
 
+def _sensed(gap: float, ux: float, uy: float, c: float, s: float, rng: float) -> list[float]:
+    """A surface's (dx, dy, near) for a robot with heading (c, s) = (cos, sin theta): the
+    robot-frame vector of length max(gap, 0) [m] along the world direction (ux, uy) and the
+    proximity 1 - length / ``rng``; zeros beyond ``rng`` [m]."""
+    if gap > rng:
+        return [0.0, 0.0, 0.0]
+    length = max(gap, 0.0)
+    return [length * (c * ux + s * uy), length * (-s * ux + c * uy), 1.0 - length / rng]
+
+
+def _sensed_batch(
+    gap: np.ndarray, ux: np.ndarray, uy: np.ndarray, c: np.ndarray, s: np.ndarray, rng: float
+) -> np.ndarray:
+    """:func:`_sensed` on arrays of one shape (headings broadcast to it): shape + (3,)."""
+    seen = gap <= rng
+    length = np.where(seen, np.maximum(gap, 0.0), 0.0)
+    return np.stack(
+        [
+            np.where(seen, length * (c * ux + s * uy), 0.0),
+            np.where(seen, length * (-s * ux + c * uy), 0.0),
+            np.where(seen, 1.0 - length / rng, 0.0),
+        ],
+        axis=-1,
+    )
+
+
 class GoalObstaclesState(GoalRelativeState):
     """:class:`GoalRelativeState` plus range sensing of the ``n_obstacles`` nearest obstacles
     (not in the paper, whose Eq. 5 leaves obstacles out of the state).
@@ -388,32 +414,19 @@ class GoalObstaclesState(GoalRelativeState):
         sensed.sort()
         rng = self.sensing_range
         for i in range(self.n_obstacles):
-            if i >= len(sensed) or sensed[i][0] > rng:
-                out += [0.0, 0.0, 0.0]
-                continue
-            gap, ux, uy = sensed[i]
-            length = max(gap, 0.0)
-            out += [
-                length * (c * ux + s * uy),
-                length * (-s * ux + c * uy),
-                1.0 - max(gap, 0.0) / rng,
-            ]
+            out += _sensed(*sensed[i], c, s, rng) if i < len(sensed) else [0.0, 0.0, 0.0]
         if self.sense_walls:
             width, height = self._map
             r = self._robot_radius
             # left, right, bottom, top: clearance [m] and the outward unit vector
-            gap, ux, uy = min(
+            wall = min(
                 (x - r, -1.0, 0.0),
                 (width - x - r, 1.0, 0.0),
                 (y - r, 0.0, -1.0),
                 (height - y - r, 0.0, 1.0),
-                key=lambda wall: wall[0],
+                key=lambda edge: edge[0],
             )
-            if gap > rng:
-                out += [0.0, 0.0, 0.0]
-            else:
-                length = max(gap, 0.0)
-                out += [length * (c * ux + s * uy), length * (-s * ux + c * uy), 1.0 - length / rng]
+            out += _sensed(*wall, c, s, rng)
         return out
 
     def _raw_batch(
@@ -433,16 +446,7 @@ class GoalObstaclesState(GoalRelativeState):
         ux, uy = dx / np.maximum(dist, 1e-9), dy / np.maximum(dist, 1e-9)
         order = np.argsort(gap, axis=1, kind="stable")[:, : self.n_obstacles]
         gap, ux, uy = (np.take_along_axis(a, order, axis=1) for a in (gap, ux, uy))
-        seen = gap <= self.sensing_range
-        length = np.where(seen, np.maximum(gap, 0.0), 0.0)
-        sensed = np.stack(
-            [
-                np.where(seen, length * (c * ux + s * uy), 0.0),
-                np.where(seen, length * (-s * ux + c * uy), 0.0),
-                np.where(seen, 1.0 - length / self.sensing_range, 0.0),
-            ],
-            axis=2,
-        )  # (N, <= n_obstacles, 3)
+        sensed = _sensed_batch(gap, ux, uy, c, s, self.sensing_range)  # (N, <= n_obstacles, 3)
         missing = self.n_obstacles - sensed.shape[1]  # fewer obstacles than sensed slots
         columns = np.stack(out, axis=1)
         flat = sensed.reshape(len(x), -1)
@@ -455,22 +459,13 @@ class GoalObstaclesState(GoalRelativeState):
         self, x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray, worlds: WorldBatch
     ) -> np.ndarray:
         """The nearest map edge's (dx, dy, near) of N robots, (N, 3), as :meth:`_raw`."""
-        r, rng = worlds.robot_radius, self.sensing_range
+        r = worlds.robot_radius
         gaps = np.stack([x - r, worlds.width - x - r, y - r, worlds.height - y - r], axis=1)
         nearest = np.argmin(gaps, axis=1)  # the first of equal gaps, as min() in _raw
         gap = gaps[np.arange(len(x)), nearest]
         ux = np.array([-1.0, 1.0, 0.0, 0.0])[nearest]
         uy = np.array([0.0, 0.0, -1.0, 1.0])[nearest]
-        seen = gap <= rng
-        length = np.where(seen, np.maximum(gap, 0.0), 0.0)
-        return np.stack(
-            [
-                np.where(seen, length * (c * ux + s * uy), 0.0),
-                np.where(seen, length * (-s * ux + c * uy), 0.0),
-                np.where(seen, 1.0 - length / rng, 0.0),
-            ],
-            axis=1,
-        )
+        return _sensed_batch(gap, ux, uy, c, s, self.sensing_range)
 
     def _bounds(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         low, high = super()._bounds(world)

@@ -16,6 +16,7 @@ import argparse
 import math
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -41,10 +42,9 @@ def heading_multipliers(
     for i, task in enumerate(tasks):
         tx, ty, ttheta = (float(v) for v in task.target)
         for j, d in enumerate(offsets):
-            env.reset(options={"task": task})
-            theta = ttheta - math.radians(d)
-            env._set_pose((tx, ty, theta))
-            env.step(policy(env.state_def.observe((tx, ty, theta), (tx, ty, ttheta))))
+            start = np.array([tx, ty, ttheta - math.radians(d)])
+            obs, _ = env.reset(options={"task": replace(task, start=start)})
+            env.step(policy(obs))
             after = math.degrees(wrap(ttheta - float(env.path[-1][2])))
             out[i, j] = after / d
     return out

@@ -102,6 +102,20 @@ def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, whic
     return actor_policy(load_actor(run_dir, cfg, obs_dim, act_dim, which))
 
 
+def load_agent(
+    run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int
+) -> tuple[Any, dict[str, Any]]:
+    """The run's agent (actors and critics) as ``checkpoints/last.pt`` left it, and the
+    checkpoint's state."""
+    from omniexp.build import make_agent
+    from omniexp.train.checkpoint import load_checkpoint
+
+    state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    agent = make_agent(cfg, obs_dim, act_dim)
+    agent.load_state_dict(state["agent"])
+    return agent, state
+
+
 def load_actor(
     run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str
 ) -> torch.nn.Module:
@@ -109,12 +123,7 @@ def load_actor(
     (B, act_dim) in [-1, 1]) from ``checkpoints/last.pt``: the last policy, for
     ``last_target`` its target actor, for ``best`` the checkpoint's best actor (a
     ``trainer.final_policy=best`` run)."""
-    from omniexp.build import make_agent
-    from omniexp.train.checkpoint import load_checkpoint
-
-    state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
-    agent = make_agent(cfg, obs_dim, act_dim)
-    agent.load_state_dict(state["agent"])
+    agent, state = load_agent(run_dir, cfg, obs_dim, act_dim)
     actor = agent.actor_target if which == "last_target" else agent.actor
     if which == "best":
         best = state.get("best")

@@ -1,6 +1,7 @@
 # Minimum-time shaping (not the paper): pay progress in position and orientation, a bonus
 # on reaching the pose, small penalties on distance, orientation error and turning. Pair it
-# with termination=pose_reached, whose tolerances match position_tol / orientation_tol_deg.
+# with termination=pose_reached, which stops on the same band (position_tol /
+# orientation_tol_deg).
 defaults:
   - base_shaped_reward
   - _self_

@@ -190,11 +190,12 @@ ANY_POSE_A9 = [
     "trainer.checkpoint_interval=1000000",
 ]
 #: Rows a10-a13: the preset plus one option each (a10 stopped after seeds 0-1; a13 run on
-#: seeds 0-1 as a screen).
+#: seeds 0-1 as a screen). Rows a14 on: a12 plus one option each, screens on seeds 0-1.
 ANY_POSE_A10 = ["state.n_obstacles=4", "state.sensing_range=4.0"]
 ANY_POSE_A11 = ["agent.gamma=0.995"]
 ANY_POSE_A12 = ["network.critic_layer_norm=true"]
 ANY_POSE_A13 = ["state.sense_walls=true"]
+ANY_POSE_A14 = [*ANY_POSE_A12, "agent.policy_noise=0.05"]
 ANY_POSE_A7 = [
     "env.num_envs=1",
     "trainer.updates_per_step=1",
@@ -280,6 +281,7 @@ REPRODUCE = [
     ("any_pose_a11", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A11, "seed=range(0,5)"]),
     ("any_pose_a12", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A12, "seed=range(0,5)"]),
     ("any_pose_a13", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A13, "seed=range(0,2)"]),
+    ("any_pose_a14", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A14, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),
     (

@@ -1,0 +1,4 @@
+- experiment=any_pose
+- network.critic_layer_norm=true
+- agent.policy_noise=0.05
+- seed=1

@@ -15,6 +15,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv, paper_rewards
 from omniexp.env.rewards import (
     CollisionPenalty,
     DistancePenalty,
+    NearTargetPenalty,
     OrientationChangePenalty,
     OrientationPenalty,
     OutOfMapPenalty,
@@ -107,6 +108,14 @@ def test_time_penalty_charges_the_same_every_step() -> None:
     assert TimePenalty(c=0.5)(transition(step=90, distance=0.01, in_region=True)) == -0.5
 
 
+def test_near_target_penalty_charges_only_steps_ending_within_its_radius() -> None:
+    term = NearTargetPenalty(c=2.0, radius=0.1)
+    assert term(transition(prev_distance=0.5, distance=0.1)) == -2.0
+    assert term(transition(prev_distance=0.05, distance=0.02)) == -2.0
+    assert term(transition(prev_distance=0.05, distance=0.1001)) == 0.0
+    assert term(transition(prev_distance=3.0, distance=2.5)) == 0.0
+
+
 @pytest.mark.parametrize(
     "build,key",
     [
@@ -117,6 +126,8 @@ def test_time_penalty_charges_the_same_every_step() -> None:
         (lambda: DistancePenalty(k6=-3.0), "reward.k6"),
         (lambda: ProgressReward(k=-1.0), "reward.k"),
         (lambda: TimePenalty(c=-0.5), "reward.c"),
+        (lambda: NearTargetPenalty(c=-0.5), "reward.c"),
+        (lambda: NearTargetPenalty(radius=0.0), "reward.radius"),
         (lambda: TargetRegion(d0=0.0), "env.d0"),
         (lambda: PoseReached(position_tol=0.0), "termination.position_tol"),
         (lambda: PoseReached(orientation_tol_deg=-1.0), "termination.orientation_tol_deg"),
@@ -281,6 +292,18 @@ def test_terms_are_dropped_and_reweighted_from_the_command_line(compose_cfg) -> 
     env = make_env(cfg)
     assert "orientation_change" not in env.rewards
     assert env.rewards["target_region"].k3 == 20.0  # type: ignore[attr-defined]
+
+
+def test_near_target_penalty_joins_the_shaped_reward_from_the_command_line(compose_cfg) -> None:
+    """The override a row uses: the term on top of experiment=any_pose's shaped reward."""
+    cfg = compose_cfg(
+        "experiment=any_pose",
+        "+reward.terms.near_target={_target_: omniexp.env.rewards.NearTargetPenalty,"
+        " c: 2.0, radius: 0.1}",
+    )
+    env = make_env(cfg)
+    term = env.rewards["near_target"]
+    assert isinstance(term, NearTargetPenalty) and (term.c, term.radius) == (2.0, 0.1)
 
 
 def test_readme_example_term_is_added_from_the_command_line(compose_cfg) -> None:

@@ -286,7 +286,7 @@ def random_batch(n: int, seed: int) -> TransitionBatch:
 
 def every_term_and_rule() -> tuple[dict[str, RewardTerm], dict[str, TerminationRule]]:
     from omniexp.env.omni_pose_env import paper_rewards, paper_terminations
-    from omniexp.env.rewards import ProgressReward, TimePenalty
+    from omniexp.env.rewards import NearTargetPenalty, ProgressReward, TimePenalty
     from omniexp.env.shaping import LogPoseProgress, PoseProgress, PoseReachedBonus
     from omniexp.env.terminations import PoseReached, TargetRegion
 
@@ -294,6 +294,7 @@ def every_term_and_rule() -> tuple[dict[str, RewardTerm], dict[str, TerminationR
         **paper_rewards(),
         "progress": ProgressReward(k=7.0, gamma=0.99),
         "time": TimePenalty(0.5),
+        "near_target": NearTargetPenalty(c=2.0, radius=0.5),
         "pose_progress": PoseProgress(),
         "pose_bonus": PoseReachedBonus(position_tol=0.01, orientation_tol_deg=0.5),
         "log_progress": LogPoseProgress(k_logd=1.0, k_logtheta=0.5),

@@ -151,3 +151,29 @@ class TimePenalty(RewardTerm):
 
     def batch(self, t: TransitionBatch) -> np.ndarray:
         return np.full(len(t), -self.c)
+
+
+class NearTargetPenalty(RewardTerm):
+    """``-c`` per step that ends within ``radius`` [m] of the target position (not in the
+    paper).
+
+    A time penalty that runs only near the target. Landing inside a pose-reached band one step
+    later costs about (1 - gamma) x bonus (1 at gamma = 0.99, bonus 100), less than a critic's
+    error near the band, so a critic cannot rank the landing step above its neighbours and
+    the policy may cycle around the target heading; each step spent near the target costs c
+    more. Far from the target nothing changes: unlike :class:`TimePenalty`, whose value of
+    wandering -c / (1 - gamma) can undercut the collision penalty, it gives no reason to end
+    an episode early.
+    """
+
+    def __init__(self, c: float = 1.0, radius: float = 0.1) -> None:
+        self.c = _non_negative("c", c)
+        if not radius > 0:
+            raise ValueError(f"reward.radius: must be > 0 [m], got {radius}")
+        self.radius = float(radius)
+
+    def __call__(self, t: Transition) -> float:
+        return -self.c if t.distance <= self.radius else 0.0
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        return np.where(t.distance <= self.radius, -self.c, 0.0)

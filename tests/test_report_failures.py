@@ -32,6 +32,7 @@ def episode(line: tuple[list[float], list[float]], **outcome: object) -> dict[st
         "collision": False,
         "out_of_map": False,
         "termination": "pose_reached",
+        "final_position_error": 1.0,
     }
     row.update(outcome)
     return row
@@ -79,6 +80,7 @@ def test_groups_by_the_line_and_averages_rates_over_runs(tmp_path: Path) -> None
         tmp_path / "b",
         [
             episode(THROUGH_OBSTACLE, termination="truncated"),
+            episode(OPEN_LINE, termination="truncated", final_position_error=0.02),
             episode(OPEN_LINE, within_goal=True, termination="truncated"),
             episode(OPEN_LINE, out_of_map=True),
             episode(OPEN_LINE, within_goal=True),
@@ -87,16 +89,18 @@ def test_groups_by_the_line_and_averages_rates_over_runs(tmp_path: Path) -> None
     table = {row["group"]: row for row in failures.failure_table([run_a, run_b])}
     assert list(table) == ["clear", "blocked"]
     blocked, clear = table["blocked"], table["clear"]
-    assert (blocked["episodes"], clear["episodes"]) == (3, 4)
-    assert blocked["share"] == pytest.approx(3 / 7)
+    assert (blocked["episodes"], clear["episodes"]) == (3, 5)
+    assert blocked["share"] == pytest.approx(3 / 8)
     # run a: 1 of 2 blocked episodes within goal; run b: 0 of 1 -> mean 0.25, not pooled 1/3
     assert blocked["within_goal"] == pytest.approx(0.25)
     assert blocked["collision"] == pytest.approx(0.25)
     assert blocked["stalled"] == pytest.approx(0.5)
-    # a truncated episode within the goal is not stalled
-    assert clear["within_goal"] == pytest.approx((1 + 2 / 3) / 2)
-    assert clear["stalled"] == 0.0
-    assert clear["out_of_map"] == pytest.approx(1 / 6)
+    assert blocked["off_heading"] == 0.0  # stalled 1 m away
+    # a truncated episode within the goal is not stalled; one at the goal's 0.02 m but
+    # outside its heading tolerance is stalled and off heading
+    assert clear["within_goal"] == pytest.approx((1 + 2 / 4) / 2)
+    assert clear["stalled"] == clear["off_heading"] == pytest.approx(1 / 8)
+    assert clear["out_of_map"] == pytest.approx(1 / 8)
 
 
 def test_random_layout_episodes_are_grouped_on_their_own_layout() -> None:

@@ -11,10 +11,12 @@ alone, known before the episode runs:
 * ``distance``: the start-target distance [m], in 2 m bins.
 
 Per group: its episodes (pooled over runs, and their share), then the within-goal,
-collision, left-map and stalled (ended by the step limit, not within goal) rates as the mean
-over runs of each run's rate in that group, with a 95% bootstrap CI over runs (seeds are the
-unit). A run with no episode in a group does not count for it. ``--out FILE.json`` keeps
-the table.
+collision, left-map and stalled (ended by the step limit, not within goal) rates, and the
+part of the stalled ones that end at the position but off in heading (within the run's
+``trainer.goal_position_tol``, not its orientation tolerance: a policy cycling around the
+target heading), as the mean over runs of each run's rate in that group, with a 95%
+bootstrap CI over runs (seeds are the unit). A run with no episode in a group does not count
+for it. ``--out FILE.json`` keeps the table.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from omniexp.runfiles import read_resolved_config
 
 GROUPINGS = ("line", "distance")
 DISTANCE_BIN = 2.0  # [m]
-OUTCOMES = ("within_goal", "collision", "out_of_map", "stalled")
+OUTCOMES = ("within_goal", "collision", "out_of_map", "stalled", "off_heading")
 
 
 def read_episodes(run_dir: Path, name: str | None) -> tuple[list[dict[str, Any]], bool]:
@@ -84,12 +86,15 @@ def group_of(by: str, env: OmniPoseEnv, row: dict[str, Any], generated: bool, ne
     return f"{low:g}-{low + DISTANCE_BIN:g} m"
 
 
-def outcomes(row: dict[str, Any]) -> dict[str, bool]:
+def outcomes(row: dict[str, Any], position_tol: float) -> dict[str, bool]:
+    """One episode's outcome flags; ``position_tol`` [m] is the goal's position tolerance."""
+    stalled = row.get("termination") == "truncated" and not row["within_goal"]
     return {
         "within_goal": bool(row["within_goal"]),
         "collision": bool(row["collision"]),
         "out_of_map": bool(row["out_of_map"]),
-        "stalled": row.get("termination") == "truncated" and not row["within_goal"],
+        "stalled": stalled,
+        "off_heading": stalled and float(row["final_position_error"]) <= position_tol,
     }
 
 
@@ -102,9 +107,11 @@ def run_groups(
         raise ReportError(f"{run_dir}: no readable resolved_config.yaml (a run folder)")
     env = make_env(OmegaConf.create(config), evaluation=True)
     rows, generated = read_episodes(run_dir, episodes)
+    position_tol = float(config["trainer"]["goal_position_tol"])
     groups: dict[str, list[dict[str, bool]]] = {}
     for row in rows:
-        groups.setdefault(group_of(by, env, row, generated, near), []).append(outcomes(row))
+        group = group_of(by, env, row, generated, near)
+        groups.setdefault(group, []).append(outcomes(row, position_tol))
     return groups
 
 
@@ -144,8 +151,8 @@ def markdown(table: list[dict[str, Any]], by: str) -> str:
     head = "straight line start-target" if by == "line" else "start-target distance"
     lines = [
         f"| {head} | episodes (share) | runs | within goal [95% CI] | collision | left map "
-        "| stalled |",
-        "|---|---:|---:|---|---|---|---|",
+        "| stalled | of which at the position, off heading |",
+        "|---|---:|---:|---|---|---|---|---|",
     ]
 
     def pct(row: dict[str, Any], key: str) -> str:

@@ -1,0 +1,7 @@
+- experiment=any_pose
+- network.critic_layer_norm=true
+- reward.position_tol=0.02
+- reward.orientation_tol_deg=1
+- termination.rules.pose_reached.position_tol=0.02
+- termination.rules.pose_reached.orientation_tol_deg=1
+- seed=0

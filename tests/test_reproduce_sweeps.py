@@ -85,6 +85,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A13", "a13_sense_walls"),
         ("ANY_POSE_A14", "a14_policy_noise_005"),
         ("ANY_POSE_A15", "a15_goal_band_1deg"),
+        ("ANY_POSE_A18", "a18_near_target_penalty"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

@@ -1,0 +1,4 @@
+- experiment=any_pose
+- network.critic_layer_norm=true
+- +reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}
+- seed=0

@@ -85,6 +85,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A13", "a13_sense_walls"),
         ("ANY_POSE_A14", "a14_policy_noise_005"),
         ("ANY_POSE_A15", "a15_goal_band_1deg"),
+        ("ANY_POSE_A17", "a17_gamma_098"),
         ("ANY_POSE_A18", "a18_near_target_penalty"),
     ],
 )

@@ -1,0 +1,4 @@
+- experiment=any_pose
+- network.critic_layer_norm=true
+- agent.gamma=0.98
+- seed=2

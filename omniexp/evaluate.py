@@ -124,6 +124,12 @@ def load_actor(
     ``last_target`` its target actor, for ``best`` the checkpoint's best actor (a
     ``trainer.final_policy=best`` run)."""
     agent, state = load_agent(run_dir, cfg, obs_dim, act_dim)
+    return select_actor(agent, state, which, run_dir)
+
+
+def select_actor(agent: Any, state: dict[str, Any], which: str, run_dir: Path) -> torch.nn.Module:
+    """``which`` actor of a loaded agent and its checkpoint ``state`` (see :func:`load_actor`);
+    ``best`` loads the checkpoint's best actor into the online actor."""
     actor = agent.actor_target if which == "last_target" else agent.actor
     if which == "best":
         best = state.get("best")

@@ -127,7 +127,8 @@ def run_gain(
 ) -> np.ndarray:
     """The median m over ``targets`` test targets of one run, per signed offset: (offsets,),
     or with ``critic`` (2, offsets): the policy's row, then its critic's best action's."""
-    from omniexp.evaluate import load_agent, load_policy
+    from omniexp.agents.networks import actor_policy
+    from omniexp.evaluate import load_agent, select_actor
 
     cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
     env = make_env(cfg, evaluation=True)
@@ -137,11 +138,12 @@ def run_gain(
     )
     obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
     assert obs_shape is not None and act_shape is not None
-    policy = load_policy(run_dir, cfg, obs_shape[0], act_shape[0], policy_name)
+    agent, state = load_agent(run_dir, cfg, obs_shape[0], act_shape[0])
+    q = critic_q(agent) if critic else None
+    policy = actor_policy(select_actor(agent, state, policy_name, run_dir))
     m = np.median(heading_multipliers(env, policy, tasks, angles), axis=0)
-    if not critic:
+    if q is None:
         return m
-    q = critic_q(load_agent(run_dir, cfg, obs_shape[0], act_shape[0])[0])
     return np.stack([m, np.median(critic_multipliers(env, policy, q, tasks, angles), axis=0)])
 
 

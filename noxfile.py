@@ -200,6 +200,8 @@ ANY_POSE_A14 = [*ANY_POSE_A12, "agent.policy_noise=0.05"]
 ANY_POSE_A15 = [*ANY_POSE_A12, "reward.position_tol=0.02", "reward.orientation_tol_deg=1"]
 ANY_POSE_A16 = [*ANY_POSE_A12, "network.critic_hidden=[256,256]"]
 ANY_POSE_A17 = [*ANY_POSE_A12, "agent.gamma=0.98"]
+#: a17 at twice the budget (its validation collisions still fell at 1M robot-steps)
+ANY_POSE_A19 = [*ANY_POSE_A17, "trainer.total_steps=2000000"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -292,7 +294,8 @@ REPRODUCE = [
     ("any_pose_a14", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A14, "seed=range(0,2)"]),
     ("any_pose_a15", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A15, "seed=range(0,5)"]),
     ("any_pose_a16", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A16, "seed=range(0,2)"]),
-    ("any_pose_a17", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A17, "seed=range(0,2)"]),
+    ("any_pose_a17", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A17, "seed=range(0,5)"]),
+    ("any_pose_a19", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A19, "seed=range(0,5)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

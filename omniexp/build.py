@@ -154,7 +154,7 @@ def make_goal_env(cfg: DictConfig) -> OmniPoseGoalEnv:
 
 
 #: Keys of the ``agent`` group that configure the loop, not the learner's constructor.
-LOOP_KEYS = ("batch_size", "buffer_size", "learning_starts", "noise", "her")
+LOOP_KEYS = ("batch_size", "buffer_size", "learning_starts", "noise", "her", "n_step")
 
 
 def make_agent(cfg: DictConfig, obs_dim: int, act_dim: int) -> TD3:
@@ -199,14 +199,20 @@ def make_noise_from_cfg(cfg: DictConfig, act_dim: int) -> GaussianNoise:
         raise ConfigError(str(exc)) from exc
 
 
+def n_step(cfg: DictConfig) -> int:
+    """``agent.n_step`` (1 where the config has none)."""
+    return int(OmegaConf.select(cfg, "agent.n_step", default=1))
+
+
 def make_buffer(cfg: DictConfig, obs_dim: int, act_dim: int) -> ReplayBuffer:
-    from omniexp.agents.replay import ReplayBuffer
+    from omniexp.agents.replay import ReplayBuffer, row_width
 
     size = int(cfg.agent.buffer_size)
     if size < 1:
         raise ConfigError(f"agent.buffer_size: must be >= 1, got {size}")
-    check_buffer_memory(size, 4 * (2 * obs_dim + act_dim + 2))  # ReplayBuffer's float32 rows
-    return ReplayBuffer(size, obs_dim, act_dim)
+    discounts = n_step(cfg) > 1
+    check_buffer_memory(size, 4 * row_width(obs_dim, act_dim, discounts))  # float32 rows
+    return ReplayBuffer(size, obs_dim, act_dim, discounts=discounts)
 
 
 def make_settings(cfg: DictConfig) -> TrainerSettings:
@@ -265,6 +271,7 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
     sets, the agent, its replay buffer, noise and loop settings."""
     from omniexp.env.tasks import TaskError
     from omniexp.train.hindsight import Hindsight
+    from omniexp.train.nstep import NStepReturns
     from omniexp.train.trainer import Trainer
 
     num_envs = int(cfg.env.get("num_envs", 1))
@@ -274,12 +281,17 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
     act_dim = int(env.action_space.shape[0])  # type: ignore[index]
     settings = make_settings(cfg)
     goals, strategy = int(cfg.agent.her.goals), str(cfg.agent.her.strategy)
+    steps, gamma = n_step(cfg), float(cfg.agent.gamma)
     train_env: OmniPoseEnv | OmniPoseVectorEnv = env
     try:
-        hindsight = [Hindsight(env, goals, strategy)]
+        returns = NStepReturns(steps, gamma, num_envs) if steps > 1 else None
+        hindsight = [Hindsight(env, goals, strategy, n_step=steps, gamma=gamma)]
         if num_envs != 1:  # N robots, each with its own episode recorder
             vec = make_vector_env(cfg, num_envs)
-            hindsight = [Hindsight(r, goals, strategy, track_path=True) for r in vec.robots]
+            hindsight = [
+                Hindsight(r, goals, strategy, track_path=True, n_step=steps, gamma=gamma)
+                for r in vec.robots
+            ]
             train_env = vec
         return Trainer(
             env=train_env,
@@ -292,6 +304,7 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
             seed=int(cfg.seed),
             protocol_env=make_env(cfg, evaluation=True),
             hindsight=hindsight,
+            nstep=returns,
         )
     except (TaskError, ValueError) as exc:
         if isinstance(exc, ConfigError):

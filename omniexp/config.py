@@ -164,6 +164,7 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("agent.caps_temporal", _ge(0), ">= 0 (0: off)"),
     ("agent.caps_spatial", _ge(0), ">= 0 (0: off)"),
     ("agent.caps_sigma", _ge(0), ">= 0"),
+    ("agent.n_step", _int_ge(1), "an integer >= 1 (1: one-step targets)"),
     ("agent.her.goals", _int_ge(0), "an integer >= 0 (0: off)"),
     ("agent.her.strategy", *_HER_STRATEGY),
     ("agent.noise.kind", *_NOISE_KIND),

@@ -208,6 +208,7 @@ class AgentConfig:
     batch_size: int = MISSING
     buffer_size: int = MISSING
     learning_starts: int = MISSING
+    n_step: int = 1  # steps per return (omniexp/train/nstep.py); 1: one-step targets
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     her: HerConfig = field(default_factory=HerConfig)
 

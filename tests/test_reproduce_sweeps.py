@@ -65,6 +65,7 @@ ADDED_OFF = {
     "env.num_envs": 1,
     "network.critic_layer_norm": False,
     "state.sense_walls": False,
+    "agent.n_step": 1,
 }
 #: Keys that change what a run prints or logs, not what it learns.
 COSMETIC = {"trainer.progress", "trainer.eval_images"}

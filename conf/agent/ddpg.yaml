@@ -19,6 +19,9 @@ caps_sigma: 0.05
 batch_size: 64                 # M
 buffer_size: 10000             # |D|
 learning_starts: 500           # P, random-action steps before learning
+# n-step returns (omniexp/train/nstep.py): each stored transition carries the discounted sum
+# of its next n rewards and bootstraps gamma^n later (fewer steps where the episode ends).
+n_step: 1                      # 1: one-step targets (the paper)
 noise:
   # N = 0.5 * 0.995^n: sigma0 in units of the normalised action (fraction of 5 pi rad/s),
   # n = finished training episodes (decay_unit: episode) or env steps (step).

@@ -5,7 +5,9 @@ delay 1) and no target-policy smoothing (Stable-Baselines3's ``DDPG(TD3)``): one
 the paper's section 2.2 states DDPG. Every number is a constructor argument (from the
 ``agent`` and ``network`` config groups). The critic target is ``y = r + gamma
 (1 - terminated) min_i Q'_i(s', mu'(s') + noise)``: only a real termination stops the
-bootstrap; a truncated transition is stored as non-terminal.
+bootstrap; a truncated transition is stored as non-terminal. With n-step returns
+(``agent.n_step``, :mod:`omniexp.train.nstep`) ``r`` is the stored k-step return, ``s'`` the
+state k steps later and ``gamma`` the batch's own ``gamma^k``.
 
 Two backends compute the same update: ``autograd`` (plain torch: modules, autograd, Adam) and
 ``manual`` (the default: :mod:`omniexp.agents.manual`'s hand-written backward over flat
@@ -335,19 +337,26 @@ class TD3:
         next_obs = batch["next_obs"]
         next_action = self._smoothed(self.actor_target(next_obs))
         next_q = _min_q([c(next_obs, next_action) for c in self._critic_targets])
+        if "n_step" in batch:  # each transition's own gamma^k (1 - terminated)
+            return batch["rewards"] + batch["discount"] * next_q
         return batch["rewards"] + self.gamma * (1.0 - batch["terminated"]) * next_q
 
     def _tensors(self, batch: Batch) -> dict[str, torch.Tensor]:
         terminated = batch.terminated[:, None]
-        return {
+        # gamma (1 - terminated) as torch computes it in float32 (manual backend); with
+        # n-step returns the stored gamma^k in place of gamma
+        gamma = np.float32(self.gamma) if batch.discount is None else batch.discount[:, None]
+        tensors = {
             "obs": torch.from_numpy(batch.obs),
             "actions": torch.from_numpy(batch.actions),
             "rewards": torch.from_numpy(batch.rewards[:, None]),
             "next_obs": torch.from_numpy(batch.next_obs),
             "terminated": torch.from_numpy(terminated),
-            # gamma (1 - terminated) as torch computes it in float32 (manual backend)
-            "discount": torch.from_numpy((np.float32(1.0) - terminated) * np.float32(self.gamma)),
+            "discount": torch.from_numpy((np.float32(1.0) - terminated) * gamma),
         }
+        if batch.discount is not None:
+            tensors["n_step"] = tensors["discount"]  # a marker for the autograd target
+        return tensors
 
     def target(self, batch: Batch) -> torch.Tensor:
         """The critic regression target y, shape (B, 1)."""

@@ -159,6 +159,8 @@ def _build(cfg: DictConfig, run_dir: Path, started: float, lock: RunLock) -> Mem
         raise ConfigError(
             "agent: a population trains DDPG / TD3 with backend manual and no CAPS terms only"
         )
+    if int(cfg.agent.get("n_step", 1)) != 1:
+        raise ConfigError("agent.n_step: a population trains one-step returns; must be 1")
     if cfg.network.get("critic_layer_norm"):
         raise ConfigError("network.critic_layer_norm: a population trains no LayerNorm; false")
     container = cast(dict[str, Any], OmegaConf.to_container(cfg, resolve=True))

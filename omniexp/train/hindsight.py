@@ -39,10 +39,20 @@ class Hindsight:
         track_path: record the poses from each step's ``info["pose"]`` instead of reading
             ``env.path`` (a robot of :class:`~omniexp.env.vector_env.OmniPoseVectorEnv`:
             its scalar env holds the episode's start, layout and RNG but is not stepped).
+        n_step, gamma: store each relabelled transition with its n-step return under the
+            relabelled target (``agent.n_step``, :mod:`omniexp.train.nstep`): up to
+            ``n_step`` steps, fewer where a rule ends the episode for that target or the
+            episode's steps run out; its discount ``gamma^k``.
     """
 
     def __init__(
-        self, env: OmniPoseEnv, goals: int, strategy: str = "future", track_path: bool = False
+        self,
+        env: OmniPoseEnv,
+        goals: int,
+        strategy: str = "future",
+        track_path: bool = False,
+        n_step: int = 1,
+        gamma: float = 1.0,
     ) -> None:
         if goals < 0:
             raise ValueError(f"agent.her.goals: must be >= 0 (0 = off), got {goals}")
@@ -56,6 +66,7 @@ class Hindsight:
                 f"(state=goal_relative or goal_obstacles), got {type(env.state_def).__name__}"
             )
         self.env, self.goals, self.strategy = env, int(goals), strategy
+        self.n_step, self.gamma = int(n_step), float(gamma)
         self.track_path = bool(track_path)
         self.poses: list[np.ndarray] = []  # track_path: the pose after each step
         self.actions: list[np.ndarray] = []
@@ -98,14 +109,38 @@ class Hindsight:
             prev, pose = path[t], path[t + 1]
             for j in later[t].tolist():
                 goal = path[j + 1]
-                trans = self._transition(path, t, goal)
-                reward = env.reward_scale * sum(term(trans) for term in env.rewards.values())
-                terminated = any(rule(trans) for rule in env.terminations.values())
+                reward, terminated = self._step_outcome(path, t, goal)
+                if buffer.discount is None:
+                    buffer.add(
+                        observe(prev, goal),
+                        self.actions[t],
+                        reward,
+                        observe(pose, goal),
+                        terminated,
+                    )
+                    continue
+                k, ret = 1, reward  # the n-step return under this goal
+                while not terminated and k < self.n_step and t + k < steps:
+                    reward, terminated = self._step_outcome(path, t + k, goal)
+                    ret += self.gamma**k * reward
+                    k += 1
                 buffer.add(
-                    observe(prev, goal), self.actions[t], reward, observe(pose, goal), terminated
+                    observe(prev, goal),
+                    self.actions[t],
+                    ret,
+                    observe(path[t + k], goal),
+                    terminated,
+                    self.gamma**k,
                 )
         self.clear()
         return steps * self.goals
+
+    def _step_outcome(self, path: np.ndarray, t: int, goal: np.ndarray) -> tuple[float, bool]:
+        """Step ``t + 1``'s reward and whether a rule ends the episode there, for ``goal``."""
+        env = self.env
+        trans = self._transition(path, t, goal)
+        reward = env.reward_scale * sum(term(trans) for term in env.rewards.values())
+        return reward, any(rule(trans) for rule in env.terminations.values())
 
     def _transition(self, path: np.ndarray, t: int, goal: np.ndarray) -> Transition:
         """Step ``t + 1`` of the episode as the env would have seen it with target ``goal``."""

@@ -36,6 +36,7 @@ from omniexp.train.checkpoint import (
     save_checkpoint,
 )
 from omniexp.train.hindsight import Hindsight
+from omniexp.train.nstep import NStepReturns
 from omniexp.train.protocol import SUMMARY_KEYS, Tolerance, run_set, validation_score
 from omniexp.train.selection import selection_score
 from omniexp.train.tblog import RunLogger
@@ -153,6 +154,7 @@ class Trainer:
         seed: int,
         protocol_env: OmniPoseEnv | None = None,
         hindsight: Hindsight | Sequence[Hindsight] | None = None,
+        nstep: NStepReturns | None = None,
     ) -> None:
         ratio = settings.updates_per_step
         if not (math.isfinite(ratio) and ratio >= 0):
@@ -201,6 +203,12 @@ class Trainer:
                 f"got {len(self.hindsights)}"
             )
         self.hindsight = self.hindsights[0]
+        #: n-step returns (``agent.n_step`` > 1), or None: each step stored as it comes
+        self.nstep = nstep
+        if nstep is not None and (nstep.num_envs != self.num_envs or buffer.discount is None):
+            raise ValueError(
+                "agent.n_step: needs one queue per robot and a buffer that stores discounts"
+            )
         self.validation, self.test = [], []
         if protocol_env is not None:
             dist, fixed = protocol_env.task_distribution, protocol_env.configured_task
@@ -240,6 +248,7 @@ class Trainer:
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
             "hindsight": self.hindsight.state_dict(),
+            **({"nstep": self.nstep.state_dict()} if self.nstep is not None else {}),
             **(
                 {"robot_hindsight": [h.state_dict() for h in self.hindsights[1:]]}
                 if self.num_envs > 1
@@ -282,6 +291,8 @@ class Trainer:
             self.hindsight.load_state_dict(state["hindsight"])
         for h, h_state in zip(self.hindsights[1:], state.get("robot_hindsight", []), strict=True):
             h.load_state_dict(h_state)
+        if self.nstep is not None:
+            self.nstep.load_state_dict(state["nstep"])
         self.noise.load_state_dict(state["noise"])
         self.env.set_state(state["env"])
         self.rng.bit_generator.state = state["rng"]["numpy"]
@@ -400,8 +411,14 @@ class Trainer:
         and count them; returns (robot, its info) for each robot whose episode ended (call
         :meth:`end_episode` for each after learning), in robot order."""
         next_obs, rewards, terminated, truncated, info = step
+        ended = terminated | truncated
         # Only a real termination masks the bootstrap; truncation is stored as non-terminal.
-        self.buffer.add_batch(self.obs, actions, rewards, next_obs, terminated)
+        if self.nstep is None:
+            self.buffer.add_batch(self.obs, actions, rewards, next_obs, terminated)
+        else:
+            ready = self.nstep.push(self.obs, actions, rewards, next_obs, terminated, ended)
+            if ready is not None:
+                self.buffer.add_batch(*ready)
         if self.hindsight.goals:  # no call per step when relabelling is off
             for i, h in enumerate(self.hindsights):
                 h.record(actions[i], self.robot_info(info, i))
@@ -415,7 +432,6 @@ class Trainer:
             if name not in terms:
                 terms[name] = np.zeros(n)
             terms[name] += value
-        ended = terminated | truncated
         if not ended.any():
             return []
         return [(i, self.robot_info(info, i)) for i in np.flatnonzero(ended).tolist()]

@@ -110,7 +110,8 @@ def _groups(net: nn.Sequential) -> list[tuple[nn.Linear, nn.LayerNorm | None, nn
     mods, groups, i = list(net), [], 0
     while i < len(mods):
         lin = mods[i]
-        norm = mods[i + 1] if i + 1 < len(mods) and isinstance(mods[i + 1], nn.LayerNorm) else None
+        after = mods[i + 1] if i + 1 < len(mods) else None
+        norm = after if isinstance(after, nn.LayerNorm) else None
         j = i + (2 if norm is not None else 1)
         if not isinstance(lin, nn.Linear) or j >= len(mods) or isinstance(mods[j], nn.Linear):
             raise ValueError("manual backend: expected Linear, [LayerNorm,] activation groups")

@@ -308,8 +308,8 @@ class GoalRelativeState(StateDefinition):
         dx, dy = target[:, 0] - x, target[:, 1] - y
         c, s = np.cos(theta), np.sin(theta)
         dx_body, dy_body = c * dx + s * dy, -s * dx + c * dy
-        dtheta = wrap_angle(target[:, 2] - theta)
-        out = [dx_body, dy_body, dtheta, x, y]
+        dtheta = np.asarray(wrap_angle(target[:, 2] - theta))
+        out: list[np.ndarray] = [dx_body, dy_body, dtheta, x, y]
         if self.fine_position_scale > 0:
             out += [
                 np.tanh(dx_body / self.fine_position_scale),

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from omniexp.build import make_env
 from omniexp.env.omni_pose_env import OmniPoseEnv
@@ -131,6 +131,7 @@ def run_gain(
     from omniexp.evaluate import load_agent, select_actor
 
     cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
+    assert isinstance(cfg, DictConfig)
     env = make_env(cfg, evaluation=True)
     t = cfg.trainer
     tasks = episode_set(

@@ -88,6 +88,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A15", "a15_goal_band_1deg"),
         ("ANY_POSE_A17", "a17_gamma_098"),
         ("ANY_POSE_A18", "a18_near_target_penalty"),
+        ("ANY_POSE_A20", "a20_n_step_3"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

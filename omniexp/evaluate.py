@@ -19,9 +19,11 @@ noise) on a set of test episodes (omniexp/env/tasks.py):
   generator's layouts ``A`` .. ``B-1``, with random free starts and targets drawn from
   ``--seed``.
 
-``--policy`` is the run's shipped policy by default (``best`` for a
-``trainer.final_policy=best`` run, else ``last``); ``last_target`` is the last checkpoint's
-target actor (the Polyak average of the online actor, ``trainer.candidate_actors``).
+``--policy`` is the run's shipped policy by default, the one its ``test_*`` figures are of
+(:func:`shipped_policy`: ``best`` for a ``trainer.final_policy=best`` run, else ``last`` or,
+where the run shipped its target actor, ``last_target``); ``last_target`` is the last
+checkpoint's target actor (the Polyak average of the online actor,
+``trainer.candidate_actors``).
 ``--controller reference`` drives the classical reference controller
 (omniexp/controllers/reference.py, the floor) on exactly the same episodes instead, ending
 on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
@@ -74,7 +76,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy
 from omniexp.env.tasks import TaskError, episode_set
 from omniexp.errors import CheckpointError
-from omniexp.runfiles import config_file
+from omniexp.runfiles import config_file, read_json
 from omniexp.train.protocol import Tolerance, run_set
 
 if TYPE_CHECKING:
@@ -92,6 +94,28 @@ COLUMNS = (
     "orientation_error_deg_median",
     "episodes",
 )
+
+
+def shipped_policy(run_dir: Path, cfg: DictConfig) -> str:
+    """The policy a run shipped, as a ``--policy`` name: ``best`` for ``trainer.final_policy=
+    best``; for ``last``, ``last_target`` if the run chose its target actor (``selected_actor``
+    in ``metrics.json``; ``trainer.candidate_actors=[target]`` before the run has ended),
+    else ``last``."""
+    t = cfg.get("trainer", {})
+    if str(t.get("final_policy", "last")) == "best":
+        return "best"
+    candidates = [str(c) for c in t.get("candidate_actors", ["online"])]
+    if candidates == ["online"]:
+        return "last"
+    metrics = read_json(run_dir / "metrics.json")
+    if metrics is not None:
+        return "last_target" if metrics.get("selected_actor") == "target" else "last"
+    if candidates == ["target"]:
+        return "last_target"
+    raise ConfigError(
+        f"{run_dir}: which actor the run ships is chosen at its end (trainer.candidate_actors="
+        f"{candidates}) and it has no metrics.json yet; pass --policy last or last_target"
+    )
 
 
 def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str) -> Policy:
@@ -299,7 +323,7 @@ def evaluate_run(
         import torch
 
         torch.set_num_threads(1)
-        which = policy_name or str(t.get("final_policy", "last"))
+        which = policy_name or shipped_policy(run_dir, cfg)
         obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
         assert obs_shape is not None and act_shape is not None
         policy = load_policy(run_dir, cfg, obs_shape[0], act_shape[0], which)

@@ -1,9 +1,11 @@
 """A trained policy for use outside omniexp.
 
-``python -m omniexp.export RUN_DIR [--policy best|last] --format torchscript|onnx [--out PATH]``
+``python -m omniexp.export RUN_DIR [--policy best|last|last_target] --format torchscript|onnx
+[--out PATH]``
 
 Writes the run's actor (loaded as ``omniexp.evaluate`` loads it: ``checkpoints/last.pt``;
-``best``: the checkpoint's validation-selected actor of a ``trainer.final_policy=best`` run)
+``best``: the checkpoint's validation-selected actor of a ``trainer.final_policy=best`` run;
+``last_target``: its target actor; default: the policy the run shipped)
 with the state definition's observation map folded in, and a JSON sidecar beside it
 (``PATH.json``, e.g. ``policy_best.pt.json``) describing every input entry, the action and
 its scaling.
@@ -42,7 +44,7 @@ from omniexp.config import register_resolvers
 from omniexp.env.actions import ActionDefinition, Heading, WheelSpeeds
 from omniexp.env.states import StateDefinition
 from omniexp.errors import CheckpointError, ConfigError
-from omniexp.evaluate import POLICIES, _load_config, load_actor
+from omniexp.evaluate import POLICIES, _load_config, load_actor, shipped_policy
 from omniexp.runfiles import config_file
 
 FORMATS = {"torchscript": ".pt", "onnx": ".onnx"}
@@ -232,7 +234,7 @@ def export_policy(run_dir: Path, which: str | None, fmt: str, out: Path | None) 
     if not (run_dir / "checkpoints" / "last.pt").is_file():
         raise ConfigError(f"{run_dir}: no checkpoints/last.pt (not a trained run folder)")
     cfg = _load_config(run_dir)
-    which = which or str(cfg.trainer.get("final_policy", "last"))
+    which = which or shipped_policy(run_dir, cfg)
     if which not in POLICIES:
         raise ConfigError(f"--policy: must be one of {', '.join(POLICIES)}, got {which!r}")
     env = make_env(cfg, evaluation=True)
@@ -283,7 +285,9 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("run_dir", type=Path, help="a trained run folder")
-    parser.add_argument("--policy", help="best | last (default: the run's shipped policy)")
+    parser.add_argument(
+        "--policy", help="best | last | last_target (default: the run's shipped policy)"
+    )
     parser.add_argument("--format", required=True, help="torchscript | onnx")
     parser.add_argument("--out", type=Path, help="output file (default: RUN_DIR/export/...)")
     args = parser.parse_args(argv)

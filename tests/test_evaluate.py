@@ -46,6 +46,22 @@ def test_reproduces_the_runs_own_test_figures(
     assert out[-1].startswith("| mean over 1 runs |")
 
 
+def test_a_run_shipping_its_target_actor_is_reproduced_by_default(tmp_path: Path) -> None:
+    """``trainer.final_policy=last trainer.candidate_actors=[target]`` (experiment=any_pose)
+    ships the last target actor: the default policy is that one, not the online actor."""
+    metrics = run_tiny(
+        tmp_path, *RANDOM, "trainer.test_episodes=12", "trainer.candidate_actors=[target]"
+    )
+    assert metrics["selected_actor"] == "target"
+    assert main([str(tmp_path)]) == 0
+    record = json.loads((tmp_path / "evaluation.json").read_text())
+    assert record["policy"] == "last_target"
+    assert record["summary"] == {k: metrics[f"test_{k}"] for k in SUMMARY_KEYS}
+    assert main([str(tmp_path), "--policy", "last", "--out", str(tmp_path / "last.json")]) == 0
+    last = json.loads((tmp_path / "last.json").read_text())["summary"]
+    assert last == {k: metrics[f"last_test_{k}"] for k in SUMMARY_KEYS}
+
+
 def test_the_reference_controller_runs_the_same_episodes_into_its_own_file(
     run: tuple[Path, dict],
 ) -> None:

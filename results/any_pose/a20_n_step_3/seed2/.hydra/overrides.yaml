@@ -1,0 +1,5 @@
+- experiment=any_pose
+- network.critic_layer_norm=true
+- agent.gamma=0.98
+- agent.n_step=3
+- seed=2

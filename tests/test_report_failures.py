@@ -101,6 +101,10 @@ def test_groups_by_the_line_and_averages_rates_over_runs(tmp_path: Path) -> None
     assert clear["within_goal"] == pytest.approx((1 + 2 / 4) / 2)
     assert clear["stalled"] == clear["off_heading"] == pytest.approx(1 / 8)
     assert clear["out_of_map"] == pytest.approx(1 / 8)
+    (everything,) = failures.failure_table([run_a, run_b], by="all")
+    assert (everything["group"], everything["episodes"], everything["runs"]) == ("all", 8, 2)
+    # run a: 2 of 3 episodes within goal, run b: 2 of 5 -> the mean over runs, not 4 / 8
+    assert everything["within_goal"] == pytest.approx((2 / 3 + 2 / 5) / 2)
 
 
 def test_random_layout_episodes_are_grouped_on_their_own_layout() -> None:

@@ -1,4 +1,4 @@
-"""``python -m omniexp.report.failures RUN_OR_SWEEP... [--by line|distance] [--episodes FILE]``:
+"""``python -m omniexp.report.failures RUN_OR_SWEEP... [--by line|distance|all] [--episodes FILE]``:
 where a policy's test episodes fail.
 
 Each run's test episodes (``test_episodes.jsonl``, or the ``episodes`` of an
@@ -8,7 +8,8 @@ alone, known before the episode runs:
 * ``line``: whether the straight line from start to target is blocked, i.e. the robot's disc
   moved along it would touch an obstacle (:meth:`World.segment_clearance` < 0), or passes
   an obstacle by less than ``--near`` metres, or is clear;
-* ``distance``: the start-target distance [m], in 2 m bins.
+* ``distance``: the start-target distance [m], in 2 m bins;
+* ``all``: one group, every episode (a record's overall rates with their CI over runs).
 
 Per group: its episodes (pooled over runs, and their share), then the within-goal,
 collision, left-map and stalled (ended by the step limit, not within goal) rates, and the
@@ -38,7 +39,7 @@ from omniexp.report.load import ReportError, expand_paths, find_run_dirs
 from omniexp.report.stats import bootstrap_ci
 from omniexp.runfiles import read_resolved_config
 
-GROUPINGS = ("line", "distance")
+GROUPINGS = ("line", "distance", "all")
 DISTANCE_BIN = 2.0  # [m]
 OUTCOMES = ("within_goal", "collision", "out_of_map", "stalled", "off_heading")
 
@@ -78,6 +79,8 @@ def line_clearance(env: OmniPoseEnv, row: dict[str, Any], generated: bool) -> fl
 
 
 def group_of(by: str, env: OmniPoseEnv, row: dict[str, Any], generated: bool, near: float) -> str:
+    if by == "all":
+        return "all"
     if by == "line":
         gap = line_clearance(env, row, generated)
         return "blocked" if gap < 0 else f"clear by < {near:g} m" if gap < near else "clear"
@@ -116,6 +119,8 @@ def run_groups(
 
 
 def _order(by: str, name: str) -> tuple[float, str]:
+    if by == "all":
+        return (0.0, name)
     if by == "line":
         return (["clear", "blocked"].index(name) if name in ("clear", "blocked") else 0.5, name)
     return (float(name.split("-")[0]), name)
@@ -148,7 +153,11 @@ def failure_table(
 
 
 def markdown(table: list[dict[str, Any]], by: str) -> str:
-    head = "straight line start-target" if by == "line" else "start-target distance"
+    head = (
+        {"line": "straight line start-target", "distance": "start-target distance"}[by]
+        if by != "all"
+        else "episodes"
+    )
     lines = [
         f"| {head} | episodes (share) | runs | within goal [95% CI] | collision | left map "
         "| stalled | of which at the position, off heading |",

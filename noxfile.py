@@ -177,38 +177,42 @@ def peer(session: nox.Session) -> None:
 BEST_LAYOUTS = "env.obstacles.layout_seed=" + ",".join(
     str(n) for n in (*range(100, 120), *range(126, 136))
 )
-#: experiment=any_pose (row a8: 16 robots, 1M robot-steps, the last target actor) with a
-#: longer budget (a9), and without the rows that came after a7 / a4 / a2 / a1 / a0
-#: (docs/results.md, "One policy for any pose"): a7 = one robot with one update per step,
-#: 500k steps (the preset from f2d22d7 to a8), a4 = a7 with the validation-selected online
-#: actor instead of the last target actor, a2 = HER without the finer goal features and the
-#: selection, a1 the curriculum without HER, a0 neither.
-ANY_POSE_A8: list[str] = []  # the preset itself
+#: experiment=any_pose is row a20 (a8 with a critic LayerNorm, gamma = 0.98 and 3-step
+#: returns); each earlier row is the preset without what the later rows add
+#: (docs/results.md, "One policy for any pose"): a8 = 16 robots, 1M robot-steps, the last
+#: target actor (the preset from 5cdefef), a9 = a8 at twice the budget, a10-a13 = a8 plus
+#: one option each, a14-a19 = a12 plus one option each; a7 = one robot with one update per
+#: step, 500k steps (the preset from f2d22d7 to a8), a4 = a7 with the validation-selected
+#: online actor instead of the last target actor, a2 = HER without the finer goal features
+#: and the selection, a1 the curriculum without HER, a0 neither.
+ANY_POSE_A20: list[str] = []  # the preset itself
+#: a20 without its three options: row a8
+ANY_POSE_A8 = ["network.critic_layer_norm=false", "agent.gamma=0.99", "agent.n_step=1"]
 ANY_POSE_A9 = [
+    *ANY_POSE_A8,
     "trainer.total_steps=2000000",
     "trainer.eval_interval=200000",
     "trainer.checkpoint_interval=1000000",
 ]
-#: Rows a10-a13: the preset plus one option each (a10 stopped after seeds 0-1; a13 run on
-#: seeds 0-1 as a screen). Rows a14 on: a12 plus one option each, screens on seeds 0-1.
-ANY_POSE_A10 = ["state.n_obstacles=4", "state.sensing_range=4.0"]
-ANY_POSE_A11 = ["agent.gamma=0.995"]
-ANY_POSE_A12 = ["network.critic_layer_norm=true"]
-ANY_POSE_A13 = ["state.sense_walls=true"]
+#: Rows a10-a13: a8 plus one option each (a10 stopped after seeds 0-1; a13 run on seeds 0-1
+#: as a screen). Rows a14 on: a12 plus one option each, screens on seeds 0-1.
+ANY_POSE_A10 = [*ANY_POSE_A8, "state.n_obstacles=4", "state.sensing_range=4.0"]
+ANY_POSE_A11 = ["network.critic_layer_norm=false", "agent.gamma=0.995", "agent.n_step=1"]
+ANY_POSE_A12 = ["agent.gamma=0.99", "agent.n_step=1"]
+ANY_POSE_A13 = [*ANY_POSE_A8, "state.sense_walls=true"]
 ANY_POSE_A14 = [*ANY_POSE_A12, "agent.policy_noise=0.05"]
 #: the goal's band, 0.02 m and 1 deg, for the bonus and the stop (termination follows reward)
 ANY_POSE_A15 = [*ANY_POSE_A12, "reward.position_tol=0.02", "reward.orientation_tol_deg=1"]
 ANY_POSE_A16 = [*ANY_POSE_A12, "network.critic_hidden=[256,256]"]
-ANY_POSE_A17 = [*ANY_POSE_A12, "agent.gamma=0.98"]
+ANY_POSE_A17 = ["agent.n_step=1"]  # a12 with gamma = 0.98
 #: a17 at twice the budget (its validation collisions still fell at 1M robot-steps)
 ANY_POSE_A19 = [*ANY_POSE_A17, "trainer.total_steps=2000000"]
-#: a17 with 3-step returns (the collision penalty and a detour's value reach back 3x faster)
-ANY_POSE_A20 = [*ANY_POSE_A17, "agent.n_step=3"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
 ]
 ANY_POSE_A7 = [
+    *ANY_POSE_A8,
     "env.num_envs=1",
     "trainer.updates_per_step=1",
     "env.task.obstacle_curriculum_episodes=500",
@@ -283,11 +287,12 @@ REPRODUCE = [
         "omniexp.run",
         ["experiment=paper_map_any_start", "trainer.total_steps=300000", "seed=range(0,4)"],
     ),
-    # experiment=any_pose (row a8: 16 robots, 1M robot-steps, the last target actor), row a9
-    # (twice the budget), rows a3 / a4 (the last and the selected online actor of one-robot
-    # runs that train exactly as a7's) and the earlier rows a0-a2, each the preset minus
-    # what the later rows add
+    # experiment=any_pose (row a20), row a8 (the preset before it) and the rows on a8 and
+    # a12, rows a3 / a4 (the last and the selected online actor of one-robot runs that train
+    # exactly as a7's) and the earlier rows a0-a2, each the preset minus what the later rows
+    # add
     ("any_pose", "omniexp.run", ["experiment=any_pose", "seed=range(0,5)"]),
+    ("any_pose_a8", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A8, "seed=range(0,5)"]),
     ("any_pose_a9", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A9, "seed=range(0,5)"]),
     ("any_pose_a10", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A10, "seed=range(0,2)"]),
     ("any_pose_a11", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A11, "seed=range(0,5)"]),
@@ -298,7 +303,6 @@ REPRODUCE = [
     ("any_pose_a16", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A16, "seed=range(0,2)"]),
     ("any_pose_a17", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A17, "seed=range(0,5)"]),
     ("any_pose_a19", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A19, "seed=range(0,5)"]),
-    ("any_pose_a20", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A20, "seed=range(0,5)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

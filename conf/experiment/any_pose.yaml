@@ -19,6 +19,12 @@
 #       layout, start and target), one update per 4 robot-steps; the curriculum counts each
 #       robot's own episodes (32 x 16 ~ 500); 1M robot-steps (the preset since a9 was
 #       measured: twice the budget, a9, did not do better; docs/results.md)
+#   a12 network.critic_layer_norm=true: a LayerNorm before each hidden activation of the
+#       critics (fewer collisions)
+#   a17 agent.gamma=0.98: landing on the pose a step earlier is worth (1 - gamma) x 100 = 2,
+#       more than the critic's error (ends the heading cycle at the target)
+#   a20 agent.n_step=3: 3-step returns (a17's collisions, 9.6% of the test episodes, down
+#       to 1.4%); the preset since row a20 met its rule (docs/results.md)
 #   python -m omniexp.run experiment=any_pose
 #   python -m omniexp.run -m experiment=any_pose seed=0,1,2,3,4
 defaults:
@@ -42,8 +48,11 @@ env:
     min_target_distance: 1.0
     obstacle_curriculum_episodes: 32   # per robot: 16 robots x 32 episodes ~ 500
   num_envs: 16
+network:
+  critic_layer_norm: true
 agent:
-  gamma: 0.99
+  gamma: 0.98
+  n_step: 3
   tau: 0.005
   actor_lr: 1.0e-3
   batch_size: 128

@@ -107,6 +107,25 @@ def test_groups_by_the_line_and_averages_rates_over_runs(tmp_path: Path) -> None
     assert everything["within_goal"] == pytest.approx((2 / 3 + 2 / 5) / 2)
 
 
+def test_groups_by_the_nearer_end_of_the_episode_to_the_maps_edge(tmp_path: Path) -> None:
+    """``--by edge``: the smaller of the start's and the target's distance to the edge."""
+    middle = ([3.0, 5.0, 0.0], [7.0, 5.0, 0.0])  # 3 m from the edge at both ends
+    run = make_run(
+        tmp_path / "run",
+        [
+            episode(THROUGH_OBSTACLE, out_of_map=True),  # its target 0.5 m from the right edge
+            episode(OPEN_LINE, within_goal=True),  # both ends 1 m below the top edge
+            episode(middle, within_goal=True),
+            episode(middle),
+        ],
+    )
+    table = {row["group"]: row for row in failures.failure_table([run], by="edge")}
+    assert list(table) == ["< 0.75 m", "0.75-1.5 m", ">= 1.5 m"]
+    assert [row["episodes"] for row in table.values()] == [1, 1, 2]
+    assert table["< 0.75 m"]["out_of_map"] == 1.0
+    assert table[">= 1.5 m"]["within_goal"] == 0.5
+
+
 def test_random_layout_episodes_are_grouped_on_their_own_layout() -> None:
     """a8's seed-0 test set: the committed episodes on 200 held-out layouts; a collision on
     a clear straight line is rare, on a blocked one it is the common failure."""

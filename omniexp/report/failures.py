@@ -1,4 +1,5 @@
-"""``python -m omniexp.report.failures RUN_OR_SWEEP... [--by line|distance|all] [--episodes FILE]``:
+"""``python -m omniexp.report.failures RUN_OR_SWEEP... [--by line|distance|edge|all]
+[--episodes FILE]``:
 where a policy's test episodes fail.
 
 Each run's test episodes (``test_episodes.jsonl``, or the ``episodes`` of an
@@ -9,6 +10,8 @@ alone, known before the episode runs:
   moved along it would touch an obstacle (:meth:`World.segment_clearance` < 0), or passes
   an obstacle by less than ``--near`` metres, or is clear;
 * ``distance``: the start-target distance [m], in 2 m bins;
+* ``edge``: how near the map's edge the episode begins or ends: the smaller of the start's
+  and the target's distance to the nearest edge [m], in the bins of ``EDGE_BINS``;
 * ``all``: one group, every episode (a record's overall rates with their CI over runs).
 
 Per group: its episodes (pooled over runs, and their share), then the within-goal,
@@ -39,8 +42,10 @@ from omniexp.report.load import ReportError, expand_paths, find_run_dirs
 from omniexp.report.stats import bootstrap_ci
 from omniexp.runfiles import read_resolved_config
 
-GROUPINGS = ("line", "distance", "all")
+GROUPINGS = ("line", "distance", "edge", "all")
 DISTANCE_BIN = 2.0  # [m]
+EDGE_BINS = (0.75, 1.5)  # [m]
+EDGE_GROUPS = ("< 0.75 m", "0.75-1.5 m", ">= 1.5 m")
 OUTCOMES = ("within_goal", "collision", "out_of_map", "stalled", "off_heading")
 
 
@@ -78,9 +83,22 @@ def line_clearance(env: OmniPoseEnv, row: dict[str, Any], generated: bool) -> fl
     return float(world.segment_clearance(start, target)[0])
 
 
+def edge_distance(env: OmniPoseEnv, row: dict[str, Any]) -> float:
+    """The smaller of the start's and the target's distance [m] to the map's nearest edge."""
+    width, height = env.world.width, env.world.height
+    return min(min(x, y, width - x, height - y) for x, y in (row["start"][:2], row["target"][:2]))
+
+
+def edge_group(distance: float) -> str:
+    """The ``EDGE_GROUPS`` name of an edge distance [m]."""
+    return EDGE_GROUPS[sum(distance >= bound for bound in EDGE_BINS)]
+
+
 def group_of(by: str, env: OmniPoseEnv, row: dict[str, Any], generated: bool, near: float) -> str:
     if by == "all":
         return "all"
+    if by == "edge":
+        return edge_group(edge_distance(env, row))
     if by == "line":
         gap = line_clearance(env, row, generated)
         return "blocked" if gap < 0 else f"clear by < {near:g} m" if gap < near else "clear"
@@ -121,6 +139,8 @@ def run_groups(
 def _order(by: str, name: str) -> tuple[float, str]:
     if by == "all":
         return (0.0, name)
+    if by == "edge":
+        return (float(EDGE_GROUPS.index(name)), name)
     if by == "line":
         return (["clear", "blocked"].index(name) if name in ("clear", "blocked") else 0.5, name)
     return (float(name.split("-")[0]), name)
@@ -154,7 +174,11 @@ def failure_table(
 
 def markdown(table: list[dict[str, Any]], by: str) -> str:
     head = (
-        {"line": "straight line start-target", "distance": "start-target distance"}[by]
+        {
+            "line": "straight line start-target",
+            "distance": "start-target distance",
+            "edge": "start or target from the map's edge",
+        }[by]
         if by != "all"
         else "episodes"
     )

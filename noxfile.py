@@ -209,6 +209,8 @@ ANY_POSE_A17 = ["agent.n_step=1"]  # a12 with gamma = 0.98
 ANY_POSE_A19 = [*ANY_POSE_A17, "trainer.total_steps=2000000"]
 #: Rows a21 on: a20 (the preset) plus one option each, screens on seeds 0-1.
 ANY_POSE_A21 = ["agent.n_step=5"]
+#: the nearest edge of the map sensed as well (a13's option, on a20)
+ANY_POSE_A22 = ["state.sense_walls=true"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -306,6 +308,7 @@ REPRODUCE = [
     ("any_pose_a17", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A17, "seed=range(0,5)"]),
     ("any_pose_a19", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A19, "seed=range(0,5)"]),
     ("any_pose_a21", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A21, "seed=range(0,2)"]),
+    ("any_pose_a22", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A22, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

@@ -1,0 +1,2 @@
+- experiment=any_pose
+- seed=0

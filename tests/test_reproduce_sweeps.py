@@ -89,6 +89,8 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A17", "a17_gamma_098"),
         ("ANY_POSE_A18", "a18_near_target_penalty"),
         ("ANY_POSE_A20", "a20_n_step_3"),
+        ("ANY_POSE_A21", "a21_n_step_5"),
+        ("ANY_POSE_A22", "a22_sense_walls"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

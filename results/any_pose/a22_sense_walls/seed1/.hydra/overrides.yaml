@@ -1,0 +1,3 @@
+- experiment=any_pose
+- state.sense_walls=true
+- seed=1

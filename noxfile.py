@@ -307,7 +307,7 @@ REPRODUCE = [
     ("any_pose_a16", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A16, "seed=range(0,2)"]),
     ("any_pose_a17", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A17, "seed=range(0,5)"]),
     ("any_pose_a19", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A19, "seed=range(0,5)"]),
-    ("any_pose_a21", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A21, "seed=range(0,2)"]),
+    ("any_pose_a21", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A21, "seed=range(0,5)"]),
     ("any_pose_a22", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A22, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),

@@ -1,0 +1,3 @@
+- experiment=any_pose
+- agent.n_step=5
+- seed=4

@@ -45,7 +45,18 @@ from omniexp.runfiles import read_resolved_config
 GROUPINGS = ("line", "distance", "edge", "all")
 DISTANCE_BIN = 2.0  # [m]
 EDGE_BINS = (0.75, 1.5)  # [m]
-EDGE_GROUPS = ("< 0.75 m", "0.75-1.5 m", ">= 1.5 m")
+EDGE_GROUPS = (
+    f"< {EDGE_BINS[0]:g} m",
+    f"{EDGE_BINS[0]:g}-{EDGE_BINS[1]:g} m",
+    f">= {EDGE_BINS[1]:g} m",
+)
+#: the first column's heading per grouping
+HEADINGS = {
+    "line": "straight line start-target",
+    "distance": "start-target distance",
+    "edge": "start or target from the map's edge",
+    "all": "episodes",
+}
 OUTCOMES = ("within_goal", "collision", "out_of_map", "stalled", "off_heading")
 
 
@@ -173,17 +184,8 @@ def failure_table(
 
 
 def markdown(table: list[dict[str, Any]], by: str) -> str:
-    head = (
-        {
-            "line": "straight line start-target",
-            "distance": "start-target distance",
-            "edge": "start or target from the map's edge",
-        }[by]
-        if by != "all"
-        else "episodes"
-    )
     lines = [
-        f"| {head} | episodes (share) | runs | within goal [95% CI] | collision | left map "
+        f"| {HEADINGS[by]} | episodes (share) | runs | within goal [95% CI] | collision | left map "
         "| stalled | of which at the position, off heading |",
         "|---|---:|---:|---|---|---|---|---|",
     ]

@@ -211,6 +211,10 @@ ANY_POSE_A19 = [*ANY_POSE_A17, "trainer.total_steps=2000000"]
 ANY_POSE_A21 = ["agent.n_step=5"]
 #: the nearest edge of the map sensed as well (a13's option, on a20)
 ANY_POSE_A22 = ["state.sense_walls=true"]
+#: a replay buffer twice as long (the last 600k robot-steps, each with its 4 relabelled goals)
+ANY_POSE_A23 = ["agent.buffer_size=3000000"]
+#: a16's wider critic on a20
+ANY_POSE_A24 = ["network.critic_hidden=[256,256]"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -309,6 +313,8 @@ REPRODUCE = [
     ("any_pose_a19", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A19, "seed=range(0,5)"]),
     ("any_pose_a21", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A21, "seed=range(0,5)"]),
     ("any_pose_a22", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A22, "seed=range(0,2)"]),
+    ("any_pose_a23", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A23, "seed=range(0,2)"]),
+    ("any_pose_a24", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A24, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

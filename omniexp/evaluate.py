@@ -83,6 +83,11 @@ if TYPE_CHECKING:
     import torch
 
 POLICIES = ("best", "last", "last_target")
+#: The run's actors alone (online, target, best; tens of kB, no critic, no replay buffer):
+#: written by ``python -m omniexp.export RUN --format actors`` into committed run summaries,
+#: so that a summary can be evaluated on new episodes after its run folder is gone.
+ACTORS_FILE = "actors.pt"
+ACTORS_FORMAT = "omniexp-actors-1"
 #: The SB3 model of a peer folder (``benchmarks/peer_sb3.py``).
 PEER_MODEL = "model.zip"
 COLUMNS = (
@@ -146,9 +151,48 @@ def load_actor(
     """The run's actor network (a ``torch.nn.Module``: obs (B, obs_dim) -> action
     (B, act_dim) in [-1, 1]) from ``checkpoints/last.pt``: the last policy, for
     ``last_target`` its target actor, for ``best`` the checkpoint's best actor (a
-    ``trainer.final_policy=best`` run)."""
+    ``trainer.final_policy=best`` run). A folder without the checkpoint but with
+    :data:`ACTORS_FILE` (a committed run summary, ``results/``) is read from that file."""
+    if not (run_dir / "checkpoints" / "last.pt").is_file() and (run_dir / ACTORS_FILE).is_file():
+        return load_saved_actor(run_dir, cfg, obs_dim, act_dim, which)
     agent, state = load_agent(run_dir, cfg, obs_dim, act_dim)
     return select_actor(agent, state, which, run_dir)
+
+
+def actors_state(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int) -> dict[str, Any]:
+    """The run's actors as :data:`ACTORS_FILE` holds them: under ``agent``, ``actor``,
+    ``actor_target`` and (a ``trainer.final_policy=best`` run) ``best``, each a state dict of
+    ``checkpoints/last.pt``."""
+    agent, state = load_agent(run_dir, cfg, obs_dim, act_dim)
+    actors: dict[str, Any] = {
+        "actor": agent.actor.state_dict(),
+        "actor_target": agent.actor_target.state_dict(),
+    }
+    if state.get("best"):
+        actors["best"] = state["best"]["actor"]
+    return {"format": ACTORS_FORMAT, "agent": actors}
+
+
+def load_saved_actor(
+    run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str
+) -> torch.nn.Module:
+    """``which`` actor (see :func:`load_actor`) from the folder's :data:`ACTORS_FILE`."""
+    from omniexp.build import make_agent
+    from omniexp.train.checkpoint import load_checkpoint
+
+    path = run_dir / ACTORS_FILE
+    state = load_checkpoint(path)
+    if state["format"] != ACTORS_FORMAT:
+        raise CheckpointError(f"{path}: not an actors file ({ACTORS_FORMAT})")
+    saved = state["agent"]
+    agent = make_agent(cfg, obs_dim, act_dim)
+    agent.actor.load_state_dict(saved["actor"])
+    agent.actor_target.load_state_dict(saved["actor_target"])
+    if which == "best" and "best" not in saved:
+        raise CheckpointError(
+            f"{path}: no best policy (the run used trainer.final_policy=last; pass --policy last)"
+        )
+    return select_actor(agent, {"best": {"actor": saved.get("best")}}, which, run_dir)
 
 
 def select_actor(agent: Any, state: dict[str, Any], which: str, run_dir: Path) -> torch.nn.Module:

@@ -1,7 +1,7 @@
 """A trained policy for use outside omniexp.
 
-``python -m omniexp.export RUN_DIR [--policy best|last|last_target] --format torchscript|onnx
-[--out PATH]``
+``python -m omniexp.export RUN_DIR [--policy best|last|last_target]
+--format torchscript|onnx|actors [--out PATH]``
 
 Writes the run's actor (loaded as ``omniexp.evaluate`` loads it: ``checkpoints/last.pt``;
 ``best``: the checkpoint's validation-selected actor of a ``trainer.final_policy=best`` run;
@@ -24,6 +24,11 @@ env clips it. The action drives the robot as the run's action definition says (s
 Default ``PATH``: ``RUN_DIR/export/policy_<policy>.pt`` (TorchScript, ``torch.jit.load``) or
 ``.onnx`` (ONNX opset 17, input ``state``, output ``action``, dynamic batch; needs the ``onnx``
 package: ``pip install "omniexp[export]"``, which also brings ``onnxruntime``).
+
+``--format actors`` writes the actors' weights alone (online, target and, for a
+``trainer.final_policy=best`` run, the best one; default ``RUN_DIR/export/actors.pt``, no
+sidecar): ``results/collect.sh`` puts it into each committed run summary as ``actors.pt``,
+where ``omniexp.evaluate`` reads it when the folder has no ``checkpoints/last.pt``.
 """
 
 from __future__ import annotations
@@ -44,10 +49,18 @@ from omniexp.config import register_resolvers
 from omniexp.env.actions import ActionDefinition, Heading, WheelSpeeds
 from omniexp.env.states import StateDefinition
 from omniexp.errors import CheckpointError, ConfigError
-from omniexp.evaluate import POLICIES, _load_config, load_actor, shipped_policy
+from omniexp.evaluate import (
+    ACTORS_FILE,
+    POLICIES,
+    _load_config,
+    actors_state,
+    load_actor,
+    shipped_policy,
+)
 from omniexp.runfiles import config_file
+from omniexp.train.checkpoint import save_checkpoint
 
-FORMATS = {"torchscript": ".pt", "onnx": ".onnx"}
+FORMATS = {"torchscript": ".pt", "onnx": ".onnx", "actors": ".pt"}
 ONNX_OPSET = 17
 OBSERVATION_MAP = "obs = float32(clip((state - offset) / scale, low, high)); action = actor(obs)"
 UNITS = {"length": "m", "angle": "rad", "time": "s", "wheel_speed": "rad/s"}
@@ -234,6 +247,8 @@ def export_policy(run_dir: Path, which: str | None, fmt: str, out: Path | None) 
     if not (run_dir / "checkpoints" / "last.pt").is_file():
         raise ConfigError(f"{run_dir}: no checkpoints/last.pt (not a trained run folder)")
     cfg = _load_config(run_dir)
+    if fmt == "actors":
+        return export_actors(run_dir, cfg, out or run_dir / "export" / ACTORS_FILE)
     which = which or shipped_policy(run_dir, cfg)
     if which not in POLICIES:
         raise ConfigError(f"--policy: must be one of {', '.join(POLICIES)}, got {which!r}")
@@ -278,6 +293,17 @@ def export_policy(run_dir: Path, which: str | None, fmt: str, out: Path | None) 
     return out
 
 
+def export_actors(run_dir: Path, cfg: DictConfig, out: Path) -> Path:
+    """Write the run's actors (online, target, best) as ``omniexp.evaluate`` reads them from
+    a folder without ``checkpoints/last.pt`` (:data:`~omniexp.evaluate.ACTORS_FILE`)."""
+    env = make_env(cfg, evaluation=True)
+    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+    assert obs_shape is not None and act_shape is not None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(actors_state(run_dir, cfg, obs_shape[0], act_shape[0]), out)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m omniexp.export",
@@ -288,7 +314,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--policy", help="best | last | last_target (default: the run's shipped policy)"
     )
-    parser.add_argument("--format", required=True, help="torchscript | onnx")
+    parser.add_argument(
+        "--format",
+        required=True,
+        help="torchscript | onnx | actors (the actors' weights alone, which omniexp.evaluate "
+        f"reads from a folder's {ACTORS_FILE} when its checkpoint is gone; no sidecar)",
+    )
     parser.add_argument("--out", type=Path, help="output file (default: RUN_DIR/export/...)")
     args = parser.parse_args(argv)
     register_resolvers()
@@ -298,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CheckpointError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {out} and {sidecar_path(out)}")
+    print(f"wrote {out}" if args.format == "actors" else f"wrote {out} and {sidecar_path(out)}")
     return 0
 
 

@@ -154,3 +154,30 @@ def test_draw_failures_pictures_exactly_the_episodes_not_within_the_goal(
     assert main(args) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--draw-failures:" in err and "not an empty folder" in err
+
+
+def test_a_collected_summary_is_evaluated_from_its_actors_file(
+    run: tuple[Path, dict], tmp_path: Path
+) -> None:
+    """``results/collect.sh`` copies a run's records and its actors' weights (``actors.pt``,
+    no checkpoint): the summary reproduces every policy's test figures."""
+    import os
+    import subprocess
+    import sys
+
+    from omniexp.evaluate import ACTORS_FILE
+
+    run_dir, metrics = run
+    summary = tmp_path / "seed0"
+    collect = Path(__file__).parents[1] / "results" / "collect.sh"
+    env = {**os.environ, "PYTHON": sys.executable}
+    subprocess.run(["bash", str(collect), str(run_dir), str(summary)], check=True, env=env)
+    assert (summary / ACTORS_FILE).is_file() and not (summary / "checkpoints").exists()
+    assert (summary / ACTORS_FILE).stat().st_size < 1_000_000  # three actors, no buffer
+    for policy, prefix in (("best", "test_"), ("last", "last_test_"), ("target", "")):
+        which = "last_target" if policy == "target" else policy
+        prefix = prefix or "last_target_test_"
+        out = tmp_path / f"{which}.json"
+        assert main([str(summary), "--policy", which, "--out", str(out)]) == 0
+        got = json.loads(out.read_text())["summary"]
+        assert got == {k: metrics[f"{prefix}{k}"] for k in SUMMARY_KEYS}, which

@@ -91,6 +91,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A20", "a20_n_step_3"),
         ("ANY_POSE_A21", "a21_n_step_5"),
         ("ANY_POSE_A22", "a22_sense_walls"),
+        ("ANY_POSE_A23", "a23_buffer_3m"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

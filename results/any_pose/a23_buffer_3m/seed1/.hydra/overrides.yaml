@@ -1,0 +1,4 @@
+- experiment=any_pose
+- agent.buffer_size=3000000
+- seed=1
+- trainer.progress=false

@@ -139,6 +139,7 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("env.task.min_target_distance", _ge(0), ">= 0 (metres)"),
     ("env.task.pose_margin", _ge(0), ">= 0 (metres)"),
     ("env.task.obstacle_curriculum_episodes", _int_ge(0), "an integer >= 0 (0: off)"),
+    ("action.power", _gt(0), "> 0 (wheel speed = limit * sign(a) |a|^power; 1: the paper)"),
     ("reward.scale", _gt(0), "> 0"),
     ("reward.r1", lambda v: _is_num(v) and v <= 0, "<= 0 (a penalty)"),
     ("reward.r2", lambda v: _is_num(v) and v <= 0, "<= 0 (a penalty)"),

@@ -129,10 +129,11 @@ def action_record(action_def: ActionDefinition, env: Any) -> dict[str, Any]:
         record.update(
             names=["wheel1", "wheel2", "wheel3"],
             meaning=(
-                "wheel speeds [rad/s] = wheel_limit * clip(action, -1, 1), held for dt; "
-                "wheel i sits at kinematics.wheel_angles_deg[i]"
+                "wheel speeds [rad/s] = wheel_limit * sign(a) * |a|^power, a = clip(action, "
+                "-1, 1), held for dt; wheel i sits at kinematics.wheel_angles_deg[i]"
             ),
             scale_to_wheel_speeds=float(kin.wheel_limit),
+            power=action_def.power,
         )
     elif isinstance(action_def, Heading):
         record.update(

@@ -103,6 +103,14 @@ class ActionConfig:
 
 
 @dataclass
+class WheelSpeedsActionConfig(ActionConfig):
+    """The paper's wheel speeds; ``power``: wheel speed = limit * sign(a) |a|^power (1: the
+    paper)."""
+
+    power: float = MISSING
+
+
+@dataclass
 class HeadingActionConfig(ActionConfig):
     """The previous method's heading action: a fixed step [m] per control step."""
 
@@ -283,6 +291,7 @@ SCHEMAS: tuple[tuple[str | None, str, type], ...] = (
     ("state", "base_goal_state", GoalStateConfig),
     ("state", "base_obstacle_state", ObstacleStateConfig),
     ("action", "base_action", ActionConfig),
+    ("action", "base_wheel_speeds", WheelSpeedsActionConfig),
     ("action", "base_heading", HeadingActionConfig),
     ("reward", "base_reward", RewardConfig),
     ("reward", "base_shaped_reward", ShapedRewardConfig),

@@ -33,6 +33,7 @@ BAD = [
     ("env.start=[12,2,0]", "env.start: must be [x, y, theta_deg] with 0 < x < 10.0"),
     ("reward.k3=-1", "reward.k3: must be >= 0, got -1.0"),
     ("agent.gamma=1.5", "agent.gamma: must be in (0, 1], got 1.5"),
+    ("action.power=0", "action.power: must be > 0 (wheel speed = limit"),
     ("agent.tau=0", "agent.tau: must be in (0, 1], got 0.0"),
     ("agent.batch_size=20000", "agent.batch_size: must be <= agent.buffer_size (10000)"),
     ("trainer.total_steps=0", "trainer.total_steps: must be an integer >= 1, got 0"),

@@ -368,3 +368,22 @@ def test_full_speed_step_through_a_thin_obstacle_is_caught() -> None:
     assert env.world.obstacle_clearance(info["pose"][None, :2])[0] > 0  # end point is clear
     assert info["collision"] and terminated and info["termination"] == ["collision"]
     assert reward <= -1000.0
+
+
+def test_wheel_power_map_widens_the_slow_actions_and_keeps_full_speed() -> None:
+    """``action.power`` p: wheel speed = limit * sign(a) |a|^p; p = 1 is the paper's map."""
+    a = np.array([-1.5, -0.5, 0.0, 0.2, 1.0])
+    np.testing.assert_array_equal(WheelSpeeds().wheel_fraction(a), np.clip(a, -1, 1))
+    cubic = WheelSpeeds(power=3.0)
+    np.testing.assert_allclose(cubic.wheel_fraction(a), [-1.0, -0.125, 0.0, 0.008, 1.0])
+    np.testing.assert_allclose(cubic.action_for(cubic.wheel_fraction(a)), np.clip(a, -1, 1))
+    pose = (5.0, 5.0, 0.0)
+    kin = Kinematics()
+    for action in ([0.5, -0.5, 0.25], [2.0, -0.1, 0.0]):
+        _, wheels = cubic.apply(pose, np.array(action), kin, 0.1)
+        want = kin.wheel_limit * cubic.wheel_fraction(np.array(action))
+        np.testing.assert_allclose(wheels, want)
+        _, batch = cubic.apply_batch(np.array([pose]), np.array([action]), kin, 0.1)
+        np.testing.assert_allclose(batch[0], want)
+    with pytest.raises(ValueError, match=r"action\.power"):
+        WheelSpeeds(power=0.0)

@@ -120,3 +120,18 @@ def test_with_the_paper_rules_it_runs_to_the_step_limit() -> None:
     m = run_reference(OmniPoseEnv(layout_seed=0)).metrics
     assert m["termination"] == "truncated" and m["episode_length"] == 500
     assert m["final_position_error"] < 0.01 and m["orientation_error_deg"] < 1.0
+
+
+def test_drives_the_same_path_through_a_power_wheel_map() -> None:
+    """With ``action.power=3`` the controller inverts the map: the wheels, and so the path,
+    are those of the paper's linear map (to rounding)."""
+    from omniexp.env.actions import WheelSpeeds
+
+    paths = []
+    for power in (1.0, 3.0):
+        env = OmniPoseEnv(
+            layout_seed=2, action=WheelSpeeds(power=power), terminations=safety_rules()
+        )
+        paths.append(run_reference(env).path)
+    assert paths[0].shape == paths[1].shape
+    np.testing.assert_allclose(paths[1], paths[0], atol=1e-5)

@@ -54,6 +54,7 @@ def test_best_sweeps_run_experiment_best_on_the_documented_layouts() -> None:
 
 #: Keys added after a committed run started, at the value that leaves training unchanged.
 ADDED_OFF = {
+    "action.power": 1.0,
     "agent.her.goals": 0,
     "agent.her.strategy": "future",
     "agent.caps_temporal": 0.0,

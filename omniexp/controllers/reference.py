@@ -199,8 +199,12 @@ class ReferenceController:
         limit = env.kinematics.wheel_limit
         peak = max(abs(w) for w in wheels)
         scale = limit / peak if peak > limit else 1.0
-        action = np.array([w * scale / limit for w in wheels], dtype=np.float32)
-        return np.clip(action, -1.0, 1.0)
+        fraction = np.array([w * scale / limit for w in wheels])
+        action_def = env.action_def
+        action = (
+            action_def.action_for(fraction) if isinstance(action_def, WheelSpeeds) else fraction
+        )
+        return np.clip(action.astype(np.float32), -1.0, 1.0)
 
 
 def reference_terminations(

@@ -89,23 +89,49 @@ class WheelSpeeds(ActionDefinition):
     """The paper, Eq. 6: three wheel speeds, moved by Eq. 1 and 7.
 
     The action a in [-1, 1]^3 means wheel speeds ``wheel_limit * a`` rad/s, so an actor
-    ending in tanh computes exactly the paper's ``5 pi tanh`` output (Table 1).
+    ending in tanh computes exactly the paper's ``5 pi tanh`` output (Table 1). With
+    ``power`` p != 1 (not the paper) each wheel turns at ``wheel_limit * sign(a) |a|^p``:
+    p > 1 spends more of the action range on slow wheels, so the small corrections at the
+    target pose are a wider window of actions (p = 3: turning 0.5 deg in one step takes
+    |a| = 0.26 instead of 0.017); full speed stays at |a| = 1.
     """
 
     dim = 3
+
+    def __init__(self, power: float = 1.0) -> None:
+        if not (isinstance(power, int | float) and power > 0):
+            raise ValueError(
+                f"action.power: must be > 0 (1: the paper's linear map), got {power!r}"
+            )
+        self.power = float(power)
+
+    def wheel_fraction(self, action: np.ndarray) -> np.ndarray:
+        """Action (..., 3) -> wheel speeds as a fraction of ``wheel_limit``, in [-1, 1]."""
+        a = np.clip(action, -1.0, 1.0)
+        return a if self.power == 1.0 else np.sign(a) * np.abs(a) ** self.power
+
+    def action_for(self, fraction: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`wheel_fraction`: wheel-speed fractions (..., 3) in [-1, 1]
+        -> the action that drives them."""
+        f = np.clip(fraction, -1.0, 1.0)
+        return f if self.power == 1.0 else np.sign(f) * np.abs(f) ** (1.0 / self.power)
 
     def apply(
         self, pose: Pose, action: np.ndarray, kinematics: Kinematics, dt: float
     ) -> tuple[Pose, Wheels]:
         a1, a2, a3 = action_values(action, 3)
         lim = kinematics.wheel_limit
-        wheels = (lim * _unit(a1), lim * _unit(a2), lim * _unit(a3))
+        if self.power == 1.0:
+            wheels = (lim * _unit(a1), lim * _unit(a2), lim * _unit(a3))
+        else:
+            f = self.wheel_fraction(np.array([a1, a2, a3]))
+            wheels = (lim * float(f[0]), lim * float(f[1]), lim * float(f[2]))
         return kinematics.step_one(pose, wheels, dt), wheels
 
     def apply_batch(
         self, pose: np.ndarray, actions: np.ndarray, kinematics: Kinematics, dt: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        wheels = kinematics.wheel_limit * np.clip(actions, -1.0, 1.0)
+        wheels = kinematics.wheel_limit * self.wheel_fraction(actions)
         return kinematics.step_batch(pose, wheels, dt), wheels
 
     def max_step_length(self, kinematics: Kinematics, dt: float) -> float:

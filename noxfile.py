@@ -217,6 +217,8 @@ ANY_POSE_A23 = ["agent.buffer_size=3000000"]
 ANY_POSE_A24 = ["network.critic_hidden=[256,256]"]
 #: one update per 2 robot-steps instead of 4
 ANY_POSE_A25 = ["trainer.updates_per_step=0.5"]
+#: wheel speed = limit * sign(a) |a|^3: the small corrections at the target a wider window
+ANY_POSE_A26 = ["action.power=3"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -318,6 +320,7 @@ REPRODUCE = [
     ("any_pose_a23", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A23, "seed=range(0,2)"]),
     ("any_pose_a24", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A24, "seed=range(0,2)"]),
     ("any_pose_a25", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A25, "seed=range(0,2)"]),
+    ("any_pose_a26", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A26, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

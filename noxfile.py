@@ -318,7 +318,7 @@ REPRODUCE = [
     ("any_pose_a21", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A21, "seed=range(0,5)"]),
     ("any_pose_a22", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A22, "seed=range(0,2)"]),
     ("any_pose_a23", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A23, "seed=range(0,2)"]),
-    ("any_pose_a24", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A24, "seed=range(0,2)"]),
+    ("any_pose_a24", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A24, "seed=range(0,5)"]),
     ("any_pose_a25", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A25, "seed=range(0,2)"]),
     ("any_pose_a26", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A26, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),

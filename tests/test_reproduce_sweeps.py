@@ -93,6 +93,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A21", "a21_n_step_5"),
         ("ANY_POSE_A22", "a22_sense_walls"),
         ("ANY_POSE_A23", "a23_buffer_3m"),
+        ("ANY_POSE_A24", "a24_critic_256x256"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

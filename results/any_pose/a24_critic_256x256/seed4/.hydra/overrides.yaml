@@ -1,0 +1,4 @@
+- experiment=any_pose
+- network.critic_hidden=[256,256]
+- seed=4
+- trainer.progress=false

@@ -177,17 +177,26 @@ def peer(session: nox.Session) -> None:
 BEST_LAYOUTS = "env.obstacles.layout_seed=" + ",".join(
     str(n) for n in (*range(100, 120), *range(126, 136))
 )
-#: experiment=any_pose is row a20 (a8 with a critic LayerNorm, gamma = 0.98 and 3-step
-#: returns); each earlier row is the preset without what the later rows add
+#: experiment=any_pose is row a24 (a8 with a critic LayerNorm, gamma = 0.98, 3-step returns
+#: and a [256, 256] critic); each earlier row is the preset without what the later rows add
 #: (docs/results.md, "One policy for any pose"): a8 = 16 robots, 1M robot-steps, the last
 #: target actor (the preset from 5cdefef), a9 = a8 at twice the budget, a10-a13 = a8 plus
 #: one option each, a14-a19 = a12 plus one option each; a7 = one robot with one update per
 #: step, 500k steps (the preset from f2d22d7 to a8), a4 = a7 with the validation-selected
 #: online actor instead of the last target actor, a2 = HER without the finer goal features
 #: and the selection, a1 the curriculum without HER, a0 neither.
-ANY_POSE_A20: list[str] = []  # the preset itself
+ANY_POSE_A24: list[str] = []  # the preset itself
+#: the paper's critic, [32, 256, 32], which every row before a24 has
+NARROW_CRITIC = "network.critic_hidden=[32,256,32]"
+#: a24 without its wider critic: row a20
+ANY_POSE_A20 = [NARROW_CRITIC]
 #: a20 without its three options: row a8
-ANY_POSE_A8 = ["network.critic_layer_norm=false", "agent.gamma=0.99", "agent.n_step=1"]
+ANY_POSE_A8 = [
+    NARROW_CRITIC,
+    "network.critic_layer_norm=false",
+    "agent.gamma=0.99",
+    "agent.n_step=1",
+]
 ANY_POSE_A9 = [
     *ANY_POSE_A8,
     "trainer.total_steps=2000000",
@@ -197,28 +206,31 @@ ANY_POSE_A9 = [
 #: Rows a10-a13: a8 plus one option each (a10 stopped after seeds 0-1; a13 run on seeds 0-1
 #: as a screen). Rows a14 on: a12 plus one option each, screens on seeds 0-1.
 ANY_POSE_A10 = [*ANY_POSE_A8, "state.n_obstacles=4", "state.sensing_range=4.0"]
-ANY_POSE_A11 = ["network.critic_layer_norm=false", "agent.gamma=0.995", "agent.n_step=1"]
-ANY_POSE_A12 = ["agent.gamma=0.99", "agent.n_step=1"]
+ANY_POSE_A11 = [
+    NARROW_CRITIC,
+    "network.critic_layer_norm=false",
+    "agent.gamma=0.995",
+    "agent.n_step=1",
+]
+ANY_POSE_A12 = [NARROW_CRITIC, "agent.gamma=0.99", "agent.n_step=1"]
 ANY_POSE_A13 = [*ANY_POSE_A8, "state.sense_walls=true"]
 ANY_POSE_A14 = [*ANY_POSE_A12, "agent.policy_noise=0.05"]
 #: the goal's band, 0.02 m and 1 deg, for the bonus and the stop (termination follows reward)
 ANY_POSE_A15 = [*ANY_POSE_A12, "reward.position_tol=0.02", "reward.orientation_tol_deg=1"]
-ANY_POSE_A16 = [*ANY_POSE_A12, "network.critic_hidden=[256,256]"]
-ANY_POSE_A17 = ["agent.n_step=1"]  # a12 with gamma = 0.98
+ANY_POSE_A16 = ["agent.gamma=0.99", "agent.n_step=1"]  # a12 with the [256, 256] critic
+ANY_POSE_A17 = [NARROW_CRITIC, "agent.n_step=1"]  # a12 with gamma = 0.98
 #: a17 at twice the budget (its validation collisions still fell at 1M robot-steps)
 ANY_POSE_A19 = [*ANY_POSE_A17, "trainer.total_steps=2000000"]
-#: Rows a21 on: a20 (the preset) plus one option each, screens on seeds 0-1.
-ANY_POSE_A21 = ["agent.n_step=5"]
+#: Rows a21-a26: a20 plus one option each, screens on seeds 0-1.
+ANY_POSE_A21 = [*ANY_POSE_A20, "agent.n_step=5"]
 #: the nearest edge of the map sensed as well (a13's option, on a20)
-ANY_POSE_A22 = ["state.sense_walls=true"]
+ANY_POSE_A22 = [*ANY_POSE_A20, "state.sense_walls=true"]
 #: a replay buffer twice as long (the last 600k robot-steps, each with its 4 relabelled goals)
-ANY_POSE_A23 = ["agent.buffer_size=3000000"]
-#: a16's wider critic on a20
-ANY_POSE_A24 = ["network.critic_hidden=[256,256]"]
+ANY_POSE_A23 = [*ANY_POSE_A20, "agent.buffer_size=3000000"]
 #: one update per 2 robot-steps instead of 4
-ANY_POSE_A25 = ["trainer.updates_per_step=0.5"]
+ANY_POSE_A25 = [*ANY_POSE_A20, "trainer.updates_per_step=0.5"]
 #: wheel speed = limit * sign(a) |a|^3: the small corrections at the target a wider window
-ANY_POSE_A26 = ["action.power=3"]
+ANY_POSE_A26 = [*ANY_POSE_A20, "action.power=3"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -299,11 +311,12 @@ REPRODUCE = [
         "omniexp.run",
         ["experiment=paper_map_any_start", "trainer.total_steps=300000", "seed=range(0,4)"],
     ),
-    # experiment=any_pose (row a20), row a8 (the preset before it) and the rows on a8 and
-    # a12, rows a3 / a4 (the last and the selected online actor of one-robot runs that train
-    # exactly as a7's) and the earlier rows a0-a2, each the preset minus what the later rows
-    # add
+    # experiment=any_pose (row a24), row a20 (the preset before it), row a8 and the rows on
+    # a8, a12 and a20, rows a3 / a4 (the last and the selected online actor of one-robot
+    # runs that train exactly as a7's) and the earlier rows a0-a2, each the preset minus what
+    # the later rows add, or plus one option
     ("any_pose", "omniexp.run", ["experiment=any_pose", "seed=range(0,5)"]),
+    ("any_pose_a20", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A20, "seed=range(0,5)"]),
     ("any_pose_a8", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A8, "seed=range(0,5)"]),
     ("any_pose_a9", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A9, "seed=range(0,5)"]),
     ("any_pose_a10", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A10, "seed=range(0,2)"]),
@@ -318,7 +331,6 @@ REPRODUCE = [
     ("any_pose_a21", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A21, "seed=range(0,5)"]),
     ("any_pose_a22", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A22, "seed=range(0,2)"]),
     ("any_pose_a23", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A23, "seed=range(0,2)"]),
-    ("any_pose_a24", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A24, "seed=range(0,5)"]),
     ("any_pose_a25", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A25, "seed=range(0,2)"]),
     ("any_pose_a26", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A26, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),

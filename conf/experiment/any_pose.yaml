@@ -24,7 +24,10 @@
 #   a17 agent.gamma=0.98: landing on the pose a step earlier is worth (1 - gamma) x 100 = 2,
 #       more than the critic's error (ends the heading cycle at the target)
 #   a20 agent.n_step=3: 3-step returns (a17's collisions, 9.6% of the test episodes, down
-#       to 1.4%); the preset since row a20 met its rule (docs/results.md)
+#       to 1.4%)
+#   a24 network.critic_hidden=[256,256]: a wider critic (the off-heading stalls at the
+#       target from 1.6% to 0.7% of the episodes); the preset since row a24 met its rule
+#       (docs/results.md)
 #   python -m omniexp.run experiment=any_pose
 #   python -m omniexp.run -m experiment=any_pose seed=0,1,2,3,4
 defaults:
@@ -49,6 +52,7 @@ env:
     obstacle_curriculum_episodes: 32   # per robot: 16 robots x 32 episodes ~ 500
   num_envs: 16
 network:
+  critic_hidden: [256, 256]
   critic_layer_norm: true
 agent:
   gamma: 0.98

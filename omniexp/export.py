@@ -247,16 +247,16 @@ def export_policy(run_dir: Path, which: str | None, fmt: str, out: Path | None) 
         raise ConfigError(f"{run_dir}: no such run folder")
     if not (run_dir / "checkpoints" / "last.pt").is_file():
         raise ConfigError(f"{run_dir}: no checkpoints/last.pt (not a trained run folder)")
+    if fmt == "actors" and which is not None:
+        raise ConfigError("--policy: not used with --format actors (it writes every actor)")
     cfg = _load_config(run_dir)
     if fmt == "actors":
         return export_actors(run_dir, cfg, out or run_dir / "export" / ACTORS_FILE)
     which = which or shipped_policy(run_dir, cfg)
     if which not in POLICIES:
         raise ConfigError(f"--policy: must be one of {', '.join(POLICIES)}, got {which!r}")
-    env = make_env(cfg, evaluation=True)
-    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
-    assert obs_shape is not None and act_shape is not None
-    actor = load_actor(run_dir, cfg, obs_shape[0], act_shape[0], which).eval()
+    env, obs_dim, act_dim = _evaluation_env(cfg)
+    actor = load_actor(run_dir, cfg, obs_dim, act_dim, which).eval()
     module = ExportedPolicy(actor, env.state_def).eval()
     if out is None:
         out = run_dir / "export" / f"policy_{which}{FORMATS[fmt]}"
@@ -273,7 +273,7 @@ def export_policy(run_dir: Path, which: str | None, fmt: str, out: Path | None) 
             raise ConfigError(
                 '--format onnx: needs the onnx package (pip install "omniexp[export]")'
             ) from None
-        example = torch.zeros(1, obs_shape[0], dtype=torch.float64)
+        example = torch.zeros(1, obs_dim, dtype=torch.float64)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the TorchScript-based exporter's deprecation notice
             torch.onnx.export(
@@ -297,12 +297,18 @@ def export_policy(run_dir: Path, which: str | None, fmt: str, out: Path | None) 
 def export_actors(run_dir: Path, cfg: DictConfig, out: Path) -> Path:
     """Write the run's actors (online, target, best) as ``omniexp.evaluate`` reads them from
     a folder without ``checkpoints/last.pt`` (:data:`~omniexp.evaluate.ACTORS_FILE`)."""
+    _, obs_dim, act_dim = _evaluation_env(cfg)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(actors_state(run_dir, cfg, obs_dim, act_dim), out)
+    return out
+
+
+def _evaluation_env(cfg: DictConfig) -> tuple[Any, int, int]:
+    """The run's evaluation env and its observation and action sizes."""
     env = make_env(cfg, evaluation=True)
     obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
     assert obs_shape is not None and act_shape is not None
-    out.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(actors_state(run_dir, cfg, obs_shape[0], act_shape[0]), out)
-    return out
+    return env, obs_shape[0], act_shape[0]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -313,7 +319,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("run_dir", type=Path, help="a trained run folder")
     parser.add_argument(
-        "--policy", help="best | last | last_target (default: the run's shipped policy)"
+        "--policy",
+        help="best | last | last_target (default: the run's shipped policy; not with "
+        "--format actors, which writes every actor)",
     )
     parser.add_argument(
         "--format",

@@ -140,6 +140,7 @@ def test_the_default_output_is_in_the_run_folder(runs: dict[str, Path]) -> None:
         (["{raw}", "--policy", "best", "--format", "torchscript"], "no best policy"),
         (["{raw}", "--format", "savedmodel"], "--format: must be one of torchscript, onnx"),
         (["{raw}", "--policy", "worst", "--format", "onnx"], "--policy: must be one of"),
+        (["{raw}", "--policy", "last", "--format", "actors"], "--policy: not used with"),
     ],
 )
 def test_bad_requests_fail_with_one_line(

@@ -1,0 +1,5 @@
+- ablation=a11_long_episodes
+- env.target.2=300
+- seed=0
+- trainer.skip_done=True
+- trainer.progress=False

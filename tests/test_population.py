@@ -22,7 +22,6 @@ from omniexp.population.launcher import check_settings, plan, population_key
 from omniexp.population.learner import PopulationDDPG, PopulationTD3, _lr_runs
 from omniexp.population.member import build_member
 from omniexp.population.trainer import PopulationTrainer
-from omniexp.run import code_version
 from omniexp.run import train as single_run
 
 #: Values that measure time, not what was computed.
@@ -346,7 +345,7 @@ def test_members_write_what_their_single_runs_write(
     finals = PopulationTrainer(members).train()
     for m, final in zip(members, finals, strict=True):
         assert final is not None
-        m.finish(final, code_version())
+        m.finish(final)
     for i in range(len(cfgs)):
         single, member = tmp_path / f"single{i}", tmp_path / f"member{i}"
         a, b = (json.loads((d / "metrics.json").read_text()) for d in (single, member))
@@ -384,12 +383,33 @@ def test_a_diverging_member_fails_alone(
         members.append(build_member(cfg, tmp_path / f"m{i}"))
     finals = PopulationTrainer(members).train()
     assert finals[0] is not None and finals[1] is None
-    members[0].finish(finals[0], "test")
+    members[0].finish(finals[0])
     assert json.loads((tmp_path / "m0/status.json").read_text())["status"] == "ok"
     status = json.loads((tmp_path / "m1/status.json").read_text())
     assert status["status"] == "failed"
     assert "non-finite" in status["error"]
     assert members[0].trainer.step == 300
+
+
+def test_a_member_records_the_code_that_started_it(
+    compose_cfg: Callable[..., DictConfig], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """metrics.json names the code version read when the member was built (as a single run
+    reads it when it starts), not whatever is checked out when training ends."""
+    import omniexp.population.member as member_module
+
+    monkeypatch.setattr(member_module, "code_version", lambda: "0.1.0+git.start")
+    members = []
+    for i in range(2):
+        (tmp_path / f"m{i}").mkdir()
+        members.append(build_member(compose_cfg(*TINY, f"seed={i}"), tmp_path / f"m{i}"))
+    monkeypatch.setattr(member_module, "code_version", lambda: "0.1.0+git.end")
+    finals = PopulationTrainer(members).train()
+    for m, final in zip(members, finals, strict=True):
+        assert final is not None
+        m.finish(final)
+        metrics = json.loads((m.run_dir / "metrics.json").read_text())
+        assert metrics["code_version"] == "0.1.0+git.start"
 
 
 @pytest.mark.slow

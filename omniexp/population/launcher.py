@@ -170,8 +170,6 @@ def _failed(ret: JobReturn, exc: BaseException) -> JobReturn:
 
 
 def _run_population(ctx: _Launch, indices: Sequence[int]) -> list[JobReturn]:
-    from omniexp.paths import code_version
-
     rets: list[JobReturn] = []
     members: list[tuple[JobReturn, Member]] = []
     for i in indices:
@@ -198,11 +196,10 @@ def _run_population(ctx: _Launch, indices: Sequence[int]) -> list[JobReturn]:
             m.fail(exc)
             _failed(ret, exc)
         return rets
-    version = code_version()
     for (ret, m), final in zip(members, finals, strict=True):
         if m.active and final is not None:
             try:
-                ret.return_value = m.finish(final, version)
+                ret.return_value = m.finish(final)
                 ret.status = JobStatus.COMPLETED
                 continue
             except Exception as exc:

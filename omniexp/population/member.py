@@ -26,6 +26,7 @@ from omniexp.atomic import write_json
 from omniexp.build import ConfigError, make_trainer
 from omniexp.config import error_line, validate
 from omniexp.errors import USER_ERRORS, RunDirError
+from omniexp.paths import code_version
 from omniexp.rundir import RunLock, check_launch, finished
 from omniexp.runfiles import (
     add_run_metrics,
@@ -56,6 +57,7 @@ class Member:
     logger: RunLogger
     started: float
     rng_states: tuple[torch.Tensor, Any]
+    version: str  # the code that started the run (omniexp.paths.code_version at build)
     error: BaseException | None = None
     error_traceback: str | None = None
     metrics: dict[str, Any] = field(default_factory=dict)
@@ -93,13 +95,13 @@ class Member:
         if self.lock is not None:
             self.lock.release()
 
-    def finish(self, metrics: dict[str, Any], version: str) -> float:
+    def finish(self, metrics: dict[str, Any]) -> float:
         """After the loop: the single run's metrics, HParams, final checkpoint and files;
         returns the objective (``metrics[trainer.objective]``). ``metrics`` is the final
         evaluation's dict and is updated in place."""
         t = self.trainer
         # in place, as run.train does: it is also the trainer's last_eval
-        numeric = add_run_metrics(metrics, t, int(self.cfg.seed), False, version)
+        numeric = add_run_metrics(metrics, t, int(self.cfg.seed), False, self.version)
         key = str(self.cfg.trainer.objective)
         if key not in metrics:
             raise ConfigError(f"trainer.objective: {key!r} is not a metrics.json key")
@@ -147,6 +149,7 @@ def build_member(cfg: DictConfig, run_dir: Path) -> Member:
 
 
 def _build(cfg: DictConfig, run_dir: Path, started: float, lock: RunLock) -> Member:
+    version = code_version()  # as run.train: the code that starts the run, not the one at its end
     check_launch(cfg, run_dir, multirun=True)
     if int(cfg.env.get("num_envs", 1)) != 1:
         raise ConfigError("env.num_envs: a population member trains one robot; must be 1")
@@ -175,5 +178,6 @@ def _build(cfg: DictConfig, run_dir: Path, started: float, lock: RunLock) -> Mem
         logger=logger,
         started=started,
         rng_states=(torch.get_rng_state(), random.getstate()),
+        version=version,
         lock=lock,
     )

@@ -1,8 +1,8 @@
 """The test protocol from outside a run.
 
 ``python -m omniexp.evaluate RUN_DIR... [--policy best|last|last_target] [--episodes N]
-[--layouts A:B] [--seed S] [--controller reference] [--episodes-from RUN] [--out PATH]
-[--draw-failures DIR]``
+[--layouts A:B] [--seed S] [--controller reference] [--episodes-from RUN] [--paper-episode]
+[--out PATH] [--draw-failures DIR]``
 
 ``python -m omniexp.evaluate [RUN_DIR | CONFIG.yaml] --sb3 MODEL.zip [...]``
 
@@ -17,7 +17,12 @@ noise) on a set of test episodes (omniexp/env/tasks.py):
   ``evaluation_on_<that run>.json``;
 - ``--layouts A:B``: ``--episodes`` episodes spread evenly over the random-layout
   generator's layouts ``A`` .. ``B-1``, with random free starts and targets drawn from
-  ``--seed``.
+  ``--seed``;
+- ``--paper-episode``: the one episode the config fixes (``env.start``, ``env.target``,
+  ``env.layout_seed``: the paper's episode of Tables 5 and 6, which a run reports in
+  ``metrics.json`` beside its test set), in neither set; with ``--episodes-from`` that run's
+  episode, e.g. an ``any_pose`` policy on one of Table 6's targets. Written to
+  ``evaluation_paper_episode[_on_<that run>].json``.
 
 ``--policy`` is the run's shipped policy by default, the one its ``test_*`` figures are of
 (:func:`shipped_policy`: ``best`` for a ``trainer.final_policy=best`` run, else ``last`` or,
@@ -324,11 +329,13 @@ def evaluate_run(
     sb3: Path | None = None,
     episodes_from: Path | None = None,
     draw: Path | None = None,
+    paper_episode: bool = False,
 ) -> dict[str, Any]:
     """One run's evaluation record: what was evaluated on which episodes, the summary and
     the episodes. ``sb3``: that SB3 model on ``run_dir``'s episodes (a run folder or a
     config YAML); a peer folder's own model without. ``episodes_from``: the episodes of that
-    run folder or config instead (:func:`with_episodes_of`)."""
+    run folder or config instead (:func:`with_episodes_of`). ``paper_episode``: only the
+    config's fixed episode (``env.configured_task``)."""
     cfg = _load_config(run_dir)
     if episodes_from is not None:
         cfg = with_episodes_of(cfg, _load_config(episodes_from))
@@ -342,9 +349,12 @@ def evaluate_run(
     env = make_env(cfg, evaluation=True)
     count = int(t.get("test_episodes", 100)) if episodes is None else episodes
     draw_seed = int(t.get("test_seed", 2)) if seed is None else seed
-    tasks = episode_set(
-        env.task_distribution, env.configured_task, draw_seed, count, "test", layouts
-    )
+    if paper_episode:
+        tasks = [env.configured_task]
+    else:
+        tasks = episode_set(
+            env.task_distribution, env.configured_task, draw_seed, count, "test", layouts
+        )
     tol = Tolerance(
         float(t.get("goal_position_tol", 0.02)), float(t.get("goal_orientation_tol_deg", 1.0))
     )
@@ -378,7 +388,8 @@ def evaluate_run(
         "run_dir": str(run_dir),
         "policy": which,
         **({"model": str(sb3)} if sb3 is not None else {}),
-        "seed": draw_seed,
+        "seed": None if paper_episode else draw_seed,
+        "paper_episode": paper_episode,
         "layouts": list(layouts) if layouts else None,
         "task": OmegaConf.to_container(cfg.env.task) if "task" in cfg.env else None,
         "episodes_from": str(episodes_from) if episodes_from is not None else None,
@@ -426,8 +437,11 @@ def _out_path(
     controller: str | None,
     model: str | None,
     episodes_from: Path | None = None,
+    paper_episode: bool = False,
 ) -> Path:
     name = "evaluation_reference.json" if controller == "reference" else "evaluation.json"
+    if paper_episode:
+        name = name.replace(".json", "_paper_episode.json")
     if episodes_from is not None:  # never the run's own evaluation file
         parts = episodes_from.resolve().parts
         where = parts[-3:-1] if episodes_from.is_file() else parts[-2:]
@@ -468,6 +482,11 @@ def main(argv: list[str] | None = None) -> int:
         help="a run folder or config YAML: its test episodes (env and test set) instead",
     )
     parser.add_argument(
+        "--paper-episode",
+        action="store_true",
+        help="the config's one fixed episode (Tables 5 and 6's) instead of a test set",
+    )
+    parser.add_argument(
         "--draw-failures",
         type=Path,
         metavar="DIR",
@@ -489,6 +508,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.seed is not None and args.seed < 0:
             raise ConfigError(f"--seed: must be >= 0, got {args.seed}")
         layouts = _layouts(args.layouts)
+        if args.paper_episode:
+            keys = ("episodes", "layouts", "seed")
+            given = [f"--{k}" for k in keys if getattr(args, k) is not None]
+            if given:
+                raise ConfigError(f"--paper-episode: one fixed episode; drop {', '.join(given)}")
         if args.sb3 is not None:
             if args.controller is not None:
                 raise ConfigError("--sb3: drives the model; drop --controller")
@@ -517,11 +541,11 @@ def main(argv: list[str] | None = None) -> int:
         try:
             record = evaluate_run(
                 run_dir, args.policy, args.episodes, layouts, args.seed, args.controller,
-                args.sb3, args.episodes_from, draw,
+                args.sb3, args.episodes_from, draw, args.paper_episode,
             )  # fmt: skip
             path = _out_path(
                 run_dir, args.out, several, args.controller, record.get("model"),
-                args.episodes_from,
+                args.episodes_from, args.paper_episode,
             )  # fmt: skip
             tmp = path.with_name(f".{path.name}.tmp")
             tmp.write_text(json.dumps(record, indent=1) + "\n")

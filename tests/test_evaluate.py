@@ -103,6 +103,7 @@ def test_layouts_spread_the_episodes_evenly(run: tuple[Path, dict], tmp_path: Pa
         (["--episodes", "0"], "error: --episodes: must be >= 1"),
         (["--controller", "pid"], "error: --controller: must be reference"),
         (["--episodes-from", "/nonexistent"], "error: /nonexistent: no resolved_config.yaml"),
+        (["--paper-episode", "--seed", "0"], "error: --paper-episode: one fixed episode; drop"),
     ],
 )
 def test_bad_arguments_are_one_line_errors(
@@ -181,3 +182,26 @@ def test_a_collected_summary_is_evaluated_from_its_actors_file(
         assert main([str(summary), "--policy", which, "--out", str(out)]) == 0
         got = json.loads(out.read_text())["summary"]
         assert got == {k: metrics[f"{prefix}{k}"] for k in SUMMARY_KEYS}, which
+
+
+def test_the_paper_episode_is_the_runs_own_reported_episode(tmp_path: Path) -> None:
+    """``--paper-episode`` drives the shipped policy on the config's fixed episode: the run's
+    own ``metrics.json`` figures of the paper's episode, in its own file; with
+    ``--episodes-from`` another run's fixed episode (its start and target)."""
+    paper = tmp_path / "paper"
+    metrics = run_tiny(paper, "trainer.test_episodes=3")
+    before = (paper / "metrics.json").read_bytes()
+    assert main([str(paper), "--paper-episode"]) == 0
+    record = json.loads((paper / "evaluation_paper_episode.json").read_text())
+    [episode] = record["episodes"]
+    assert record["paper_episode"] is True and record["seed"] is None
+    assert episode["final_position_error"] == metrics["final_position_error"]
+    assert episode["orientation_error_deg"] == metrics["orientation_error_deg"]
+    assert episode["collision"] == metrics["collision"]
+    assert (paper / "metrics.json").read_bytes() == before
+    other = tmp_path / "turned"
+    run_tiny(other, "trainer.test_episodes=3", "env.target=[8,8,45]", "env.start=[1.5,2,30]")
+    assert main([str(paper), "--paper-episode", "--episodes-from", str(other)]) == 0
+    name = f"evaluation_paper_episode_on_{tmp_path.name}_turned.json"
+    [moved] = json.loads((paper / name).read_text())["episodes"]
+    assert moved["target"][:2] == [8.0, 8.0] and moved["start"][:2] == [1.5, 2.0]

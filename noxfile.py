@@ -234,6 +234,8 @@ ANY_POSE_A26 = [*ANY_POSE_A20, "action.power=3"]
 #: Rows a27 on: a24 (the preset) plus one option each, screens on seeds 0-1.
 #: a batch twice as large (SB3's TD3 default, 256)
 ANY_POSE_A27 = ["agent.batch_size=256"]
+#: a27 sensing the map's nearest edge (a22's option; a27's unsafe episodes mostly leave the map)
+ANY_POSE_A28 = [*ANY_POSE_A27, "state.sense_walls=true"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -337,6 +339,7 @@ REPRODUCE = [
     ("any_pose_a25", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A25, "seed=range(0,2)"]),
     ("any_pose_a26", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A26, "seed=range(0,2)"]),
     ("any_pose_a27", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A27, "seed=range(0,2)"]),
+    ("any_pose_a28", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A28, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

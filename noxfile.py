@@ -162,7 +162,7 @@ def peer(session: nox.Session) -> None:
     same randomized task, then judged by ``python -m omniexp.evaluate`` on the same test set.
 
     ``nox -s peer -- --steps 2000 --seed 0``; arguments go to the script (``--steps``
-    defaults to any_pose's budget, 500k: hours). The run folder is
+    defaults to any_pose's budget, 1M env steps: hours). The run folder is
     multirun/peer/seed_<S>/ unless ``--out`` says.
     """
     install(session)
@@ -177,21 +177,27 @@ def peer(session: nox.Session) -> None:
 BEST_LAYOUTS = "env.obstacles.layout_seed=" + ",".join(
     str(n) for n in (*range(100, 120), *range(126, 136))
 )
-#: experiment=any_pose is row a24 (a8 with a critic LayerNorm, gamma = 0.98, 3-step returns
-#: and a [256, 256] critic); each earlier row is the preset without what the later rows add
-#: (docs/results.md, "One policy for any pose"): a8 = 16 robots, 1M robot-steps, the last
-#: target actor (the preset from 5cdefef), a9 = a8 at twice the budget, a10-a13 = a8 plus
-#: one option each, a14-a19 = a12 plus one option each; a7 = one robot with one update per
-#: step, 500k steps (the preset from f2d22d7 to a8), a4 = a7 with the validation-selected
-#: online actor instead of the last target actor, a2 = HER without the finer goal features
-#: and the selection, a1 the curriculum without HER, a0 neither.
-ANY_POSE_A24: list[str] = []  # the preset itself
+#: experiment=any_pose is row a27 (a8 with a critic LayerNorm, gamma = 0.98, 3-step returns,
+#: a [256, 256] critic and a batch of 256); each earlier row is the preset without what the
+#: later rows add (docs/results.md, "One policy for any pose"): a8 = 16 robots, 1M
+#: robot-steps, the last target actor (the preset from 5cdefef), a9 = a8 at twice the
+#: budget, a10-a13 = a8 plus one option each, a14-a19 = a12 plus one option each, a21-a26 =
+#: a20 plus one option each, a28 on = a27 plus one option each; a7 = one robot with one
+#: update per step, 500k steps (the preset from f2d22d7 to a8), a4 = a7 with the
+#: validation-selected online actor instead of the last target actor, a2 = HER without the
+#: finer goal features and the selection, a1 the curriculum without HER, a0 neither.
+ANY_POSE_A27: list[str] = []  # the preset itself
+#: the batch of 128 every row before a27 has
+BATCH_128 = "agent.batch_size=128"
+#: a27 without its larger batch: row a24
+ANY_POSE_A24 = [BATCH_128]
 #: the paper's critic, [32, 256, 32], which every row before a24 has
 NARROW_CRITIC = "network.critic_hidden=[32,256,32]"
 #: a24 without its wider critic: row a20
-ANY_POSE_A20 = [NARROW_CRITIC]
+ANY_POSE_A20 = [BATCH_128, NARROW_CRITIC]
 #: a20 without its three options: row a8
 ANY_POSE_A8 = [
+    BATCH_128,
     NARROW_CRITIC,
     "network.critic_layer_norm=false",
     "agent.gamma=0.99",
@@ -207,18 +213,19 @@ ANY_POSE_A9 = [
 #: as a screen). Rows a14 on: a12 plus one option each, screens on seeds 0-1.
 ANY_POSE_A10 = [*ANY_POSE_A8, "state.n_obstacles=4", "state.sensing_range=4.0"]
 ANY_POSE_A11 = [
+    BATCH_128,
     NARROW_CRITIC,
     "network.critic_layer_norm=false",
     "agent.gamma=0.995",
     "agent.n_step=1",
 ]
-ANY_POSE_A12 = [NARROW_CRITIC, "agent.gamma=0.99", "agent.n_step=1"]
+ANY_POSE_A12 = [BATCH_128, NARROW_CRITIC, "agent.gamma=0.99", "agent.n_step=1"]
 ANY_POSE_A13 = [*ANY_POSE_A8, "state.sense_walls=true"]
 ANY_POSE_A14 = [*ANY_POSE_A12, "agent.policy_noise=0.05"]
 #: the goal's band, 0.02 m and 1 deg, for the bonus and the stop (termination follows reward)
 ANY_POSE_A15 = [*ANY_POSE_A12, "reward.position_tol=0.02", "reward.orientation_tol_deg=1"]
-ANY_POSE_A16 = ["agent.gamma=0.99", "agent.n_step=1"]  # a12 with the [256, 256] critic
-ANY_POSE_A17 = [NARROW_CRITIC, "agent.n_step=1"]  # a12 with gamma = 0.98
+ANY_POSE_A16 = [BATCH_128, "agent.gamma=0.99", "agent.n_step=1"]  # a12, [256, 256] critic
+ANY_POSE_A17 = [BATCH_128, NARROW_CRITIC, "agent.n_step=1"]  # a12 with gamma = 0.98
 #: a17 at twice the budget (its validation collisions still fell at 1M robot-steps)
 ANY_POSE_A19 = [*ANY_POSE_A17, "trainer.total_steps=2000000"]
 #: Rows a21-a26: a20 plus one option each, screens on seeds 0-1.
@@ -231,9 +238,8 @@ ANY_POSE_A23 = [*ANY_POSE_A20, "agent.buffer_size=3000000"]
 ANY_POSE_A25 = [*ANY_POSE_A20, "trainer.updates_per_step=0.5"]
 #: wheel speed = limit * sign(a) |a|^3: the small corrections at the target a wider window
 ANY_POSE_A26 = [*ANY_POSE_A20, "action.power=3"]
-#: Rows a27 on: a24 (the preset) plus one option each, screens on seeds 0-1.
-#: a batch twice as large (SB3's TD3 default, 256)
-ANY_POSE_A27 = ["agent.batch_size=256"]
+#: Rows a27 on: a24 plus one option each (a27, a batch of 256, is the preset since it met its
+#: rule); rows a28 on: a27 plus one option each, screens on seeds 0-1.
 #: a27 sensing the map's nearest edge (a22's option; a27's unsafe episodes mostly leave the map)
 ANY_POSE_A28 = [*ANY_POSE_A27, "state.sense_walls=true"]
 ANY_POSE_A18 = [
@@ -338,7 +344,7 @@ REPRODUCE = [
     ("any_pose_a23", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A23, "seed=range(0,2)"]),
     ("any_pose_a25", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A25, "seed=range(0,2)"]),
     ("any_pose_a26", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A26, "seed=range(0,2)"]),
-    ("any_pose_a27", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A27, "seed=range(0,2)"]),
+    ("any_pose_a24", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A24, "seed=range(0,5)"]),
     ("any_pose_a28", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A28, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),

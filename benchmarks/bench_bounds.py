@@ -5,7 +5,8 @@
 Workloads (torch on one thread, the default ``manual`` learner):
 
 * ``update``: one learner update at batch B — the paper's DDPG (B = 64, its batch; 256,
-  1024) and ``experiment=any_pose``'s TD3 (B = 128, its batch; 256, 1024);
+  1024) and ``experiment=any_pose``'s TD3 (B = 128, row a24's batch; 256, its batch since
+  row a27; 1024);
 * ``act``: the any-pose actor's greedy forward pass on N robots' observations at once
   (``act_batch``, N = 1, 16, 64, 1024: what training on ``env.num_envs=N`` robots asks for
   each vector step).

@@ -26,8 +26,9 @@
 #   a20 agent.n_step=3: 3-step returns (a17's collisions, 9.6% of the test episodes, down
 #       to 1.4%)
 #   a24 network.critic_hidden=[256,256]: a wider critic (the off-heading stalls at the
-#       target from 1.6% to 0.7% of the episodes); the preset since row a24 met its rule
-#       (docs/results.md)
+#       target from 1.6% to 0.7% of the episodes)
+#   a27 agent.batch_size=256: each update reads twice the transitions (SB3's TD3 default);
+#       the preset since row a27 met its rule (docs/results.md)
 #   python -m omniexp.run experiment=any_pose
 #   python -m omniexp.run -m experiment=any_pose seed=0,1,2,3,4
 defaults:
@@ -59,7 +60,7 @@ agent:
   n_step: 3
   tau: 0.005
   actor_lr: 1.0e-3
-  batch_size: 128
+  batch_size: 256
   buffer_size: 1500000
   her:
     goals: 4

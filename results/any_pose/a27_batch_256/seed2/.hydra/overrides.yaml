@@ -1,0 +1,4 @@
+- experiment=any_pose
+- agent.batch_size=256
+- seed=2
+- trainer.progress=false

@@ -95,6 +95,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A23", "a23_buffer_3m"),
         ("ANY_POSE_A24", "a24_critic_256x256"),
         ("ANY_POSE_A27", "a27_batch_256"),
+        ("ANY_POSE_A28", "a28_sense_walls"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

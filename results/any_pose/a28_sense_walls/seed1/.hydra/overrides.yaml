@@ -1,0 +1,5 @@
+- experiment=any_pose
+- agent.batch_size=256
+- state.sense_walls=true
+- seed=1
+- trainer.progress=false

@@ -242,6 +242,14 @@ ANY_POSE_A26 = [*ANY_POSE_A20, "action.power=3"]
 #: rule); rows a28 on: a27 plus one option each, screens on seeds 0-1.
 #: a27 sensing the map's nearest edge (a22's option; a27's unsafe episodes mostly leave the map)
 ANY_POSE_A28 = [*ANY_POSE_A27, "state.sense_walls=true"]
+#: a27 paid for progress along the shortest path around the obstacles instead of the straight
+#: line (a27's stalls sit in front of passages too narrow for it on the straight line); HER
+#: keeps only the copies whose target is in sight, where the two distances are the same
+ANY_POSE_A29 = [
+    *ANY_POSE_A27,
+    "reward.terms.progress.distance=path",
+    "agent.her.line_of_sight=true",
+]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -346,6 +354,7 @@ REPRODUCE = [
     ("any_pose_a26", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A26, "seed=range(0,2)"]),
     ("any_pose_a24", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A24, "seed=range(0,5)"]),
     ("any_pose_a28", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A28, "seed=range(0,2)"]),
+    ("any_pose_a29", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A29, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

@@ -281,15 +281,18 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
     act_dim = int(env.action_space.shape[0])  # type: ignore[index]
     settings = make_settings(cfg)
     goals, strategy = int(cfg.agent.her.goals), str(cfg.agent.her.strategy)
+    sight = bool(cfg.agent.her.get("line_of_sight", False))
     steps, gamma = n_step(cfg), float(cfg.agent.gamma)
     train_env: OmniPoseEnv | OmniPoseVectorEnv = env
     try:
         returns = NStepReturns(steps, gamma, num_envs) if steps > 1 else None
-        hindsight = [Hindsight(env, goals, strategy, n_step=steps, gamma=gamma)]
+        hindsight = [
+            Hindsight(env, goals, strategy, n_step=steps, gamma=gamma, line_of_sight=sight)
+        ]
         if num_envs != 1:  # N robots, each with its own episode recorder
             vec = make_vector_env(cfg, num_envs)
             hindsight = [
-                Hindsight(r, goals, strategy, track_path=True, n_step=steps, gamma=gamma)
+                Hindsight(r, goals, strategy, True, n_step=steps, gamma=gamma, line_of_sight=sight)
                 for r in vec.robots
             ]
             train_env = vec

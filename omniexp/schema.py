@@ -196,6 +196,7 @@ class HerConfig:
 
     goals: int = 0
     strategy: str = "future"  # future | final
+    line_of_sight: bool = False  # only targets in straight sight of the copy's poses
 
 
 @dataclass

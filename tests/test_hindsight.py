@@ -13,6 +13,7 @@ from test_trainer import compose_tiny, run_killed_and_resumed, run_tiny
 
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.build import ConfigError, make_env, make_trainer
+from omniexp.sim.geodesic import in_sight
 from omniexp.train.hindsight import Hindsight
 
 ANY_POSE = [
@@ -46,8 +47,11 @@ def _episode(env: Any, seed: int, steps: int) -> tuple[list, Hindsight]:
     return real, her
 
 
-def test_relabelling_with_the_episode_target_reproduces_the_env_transitions() -> None:
-    env = make_env(compose_tiny(*ANY_POSE))
+@pytest.mark.parametrize("distance", ["euclidean", "path"])
+def test_relabelling_with_the_episode_target_reproduces_the_env_transitions(
+    distance: str,
+) -> None:
+    env = make_env(compose_tiny(*ANY_POSE, f"reward.terms.progress.distance={distance}"))
     real, her = _episode(env, 3, 60)
     path, target = env.path, env.target
     for t, (obs, _action, reward, next_obs, terminated) in enumerate(real):
@@ -92,6 +96,51 @@ def test_final_strategy_relabels_with_the_last_pose() -> None:
     assert buffer.terminated[2 * len(real) - 1] == 1.0  # the last step reaches its own pose
 
 
+def test_line_of_sight_keeps_the_copies_whose_target_every_pose_sees() -> None:
+    """With ``line_of_sight`` the copies are those of the same draws whose target is in sight
+    of every pose their 3-step return reads; their path distance rewards are the straight
+    distance ones, so no distance field is built for a relabelled target."""
+    overrides = [*ANY_POSE, "agent.n_step=3", "reward.terms.progress.distance=path"]
+    env = make_env(compose_tiny(*overrides))
+    for seed in range(20):  # straight-driving episodes until one has copies out of sight
+        rng = np.random.default_rng(seed)
+        her = Hindsight(env, 2, n_step=3, gamma=0.98)
+        env.reset(seed=seed)
+        bias = rng.uniform(-1, 1, 3)
+        for _ in range(150):
+            action = np.clip(bias + 0.3 * rng.standard_normal(3), -1, 1).astype(np.float32)
+            *_, terminated, truncated, info = env.step(action)
+            her.record(action, info)
+            if terminated or truncated:
+                break
+        path, steps = env.path, len(her.actions)
+        later = np.random.default_rng(0).integers(np.arange(steps)[:, None], steps, (steps, 2))
+        seen = [her._sighted(path, t, later[t]) for t in range(steps)]
+        if not all(s.all() for s in seen):
+            break
+    else:
+        pytest.fail("no episode has a relabelled target out of sight")
+    kept = [(t, g) for t in range(steps) for g in range(2) if seen[t][g]]
+    recorded = her.state_dict()
+    buffers = {}
+    for sight in (False, True):
+        her.load_state_dict(recorded)
+        her.line_of_sight = sight
+        env.rewards["progress"]._fields.clear()
+        buffers[sight] = ReplayBuffer(1000, env.observation_space.shape[0], 3, discounts=True)
+        assert her.relabel(buffers[sight], np.random.default_rng(0)) == len(buffers[sight])
+    every, sighted = buffers[False], buffers[True]
+    assert len(every) == 2 * steps and len(sighted) == len(kept) < len(every)
+    rows = [2 * t + g for t, g in kept]
+    np.testing.assert_array_equal(sighted.obs[: len(rows)], every.obs[rows])
+    np.testing.assert_array_equal(sighted.rewards[: len(rows)], every.rewards[rows])
+    assert not env.rewards["progress"]._fields  # no field for a relabelled target was built
+    for t, g in kept:
+        window = path[t : min(t + 3, steps) + 1, :2]
+        goal = path[later[t][g] + 1, :2]
+        assert in_sight(env.world, window, goal).all()
+
+
 @pytest.mark.parametrize(
     ("overrides", "key"),
     [
@@ -124,6 +173,20 @@ def test_a_run_with_relabelling_resumes_bit_for_bit(
     plain = run_tiny(tmp_path / "plain", *ANY_POSE, "trainer.checkpoint_interval=50")
     plain = {k: v for k, v in plain.items() if k in want}
     assert json.dumps(plain, sort_keys=True) != json.dumps(want, sort_keys=True)
+
+
+def test_a_run_with_path_distance_and_line_of_sight_resumes_bit_for_bit(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    overrides = [
+        *ANY_POSE,
+        "agent.her.goals=2",
+        "agent.her.line_of_sight=true",
+        "reward.terms.progress.distance=path",
+        "trainer.checkpoint_interval=50",
+    ]
+    got, want = run_killed_and_resumed(tmp_path, monkeypatch, overrides, 250)
+    assert got == want
 
 
 def test_validate_knows_the_strategies_the_relabeller_has() -> None:

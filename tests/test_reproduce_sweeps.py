@@ -67,6 +67,9 @@ ADDED_OFF = {
     "network.critic_layer_norm": False,
     "state.sense_walls": False,
     "agent.n_step": 1,
+    "agent.her.line_of_sight": False,
+    "reward.terms.progress.distance": "euclidean",
+    "reward.terms.progress.resolution": 0.1,
 }
 #: Keys that change what a run prints or logs, not what it learns.
 COSMETIC = {"trainer.progress", "trainer.eval_images"}

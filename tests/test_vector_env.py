@@ -38,6 +38,7 @@ CONFIGS = {
     "random_tasks": RANDOM_TASKS,
     "random_tasks_curriculum": (*RANDOM_TASKS, "env.task.obstacle_curriculum_episodes=3"),
     "random_tasks_power_3": (*RANDOM_TASKS, "action.power=3"),
+    "random_tasks_path_distance": (*RANDOM_TASKS, "reward.terms.progress.distance=path"),
     "paper": (),
     "paper_near_target": ("env.start=[7.8,7.0,0.0]",),  # inside d0: distance_increase fires
     "paper_previous": ("method=paper_previous",),

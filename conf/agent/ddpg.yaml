@@ -37,3 +37,6 @@ her:
   # target (future) or the episode's last pose (final). Needs a goal-relative state.
   goals: 0                     # 0: off
   strategy: future             # future | final
+  # Only relabel with targets in straight sight of every pose a copy's return reads (the
+  # path distance progress, reward.terms.progress.distance=path, is then the straight one).
+  line_of_sight: false

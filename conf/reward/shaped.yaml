@@ -29,6 +29,8 @@ terms:
     _target_: omniexp.env.shaping.PoseProgress
     k_d: ${reward.k_d}
     k_theta: ${reward.k_theta}
+    distance: euclidean  # euclidean | path (around the obstacles; omniexp/sim/geodesic.py)
+    resolution: 0.1      # [m] grid spacing of the path distance behind obstacles
   log_progress:
     _target_: omniexp.env.shaping.LogPoseProgress
     k_logd: ${reward.k_logd}

@@ -453,6 +453,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             region_entered_before=self._region_entered,
             wheel_speeds=wheels,
             step=self._steps,
+            world=self.world,
         )
         terms = {name: term(t) for name, term in self.rewards.items()}
         reward = self.reward_scale * sum(terms.values())

@@ -8,34 +8,111 @@ made, reaching the pose (within a tolerance) pays a bonus and ends the episode t
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 
 from omniexp.env.rewards import RewardTerm
 from omniexp.env.transition import Transition, TransitionBatch
+from omniexp.sim.geodesic import PathDistanceField, in_sight
+from omniexp.sim.world import World
 
 
 class PoseProgress(RewardTerm):
     """``k_d (d_prev - d) + k_theta (|e_prev| - |e|)``: progress in position [m] and in
-    wrapped orientation error e [rad] over one step (Ng et al. 1999 shaping, gamma = 1)."""
+    wrapped orientation error e [rad] over one step (Ng et al. 1999 shaping, gamma = 1).
 
-    def __init__(self, k_d: float = 10.0, k_theta: float = 2.0) -> None:
+    ``distance``: how d is measured. ``euclidean`` (the straight line to the target) or
+    ``path``: the shortest collision-free path of the robot's centre around the obstacles
+    (:class:`~omniexp.sim.geodesic.PathDistanceField`, grid spacing ``resolution`` [m] where
+    the target is out of sight; equal to the straight line where it is in sight). The
+    straight line has local minima in front of obstacles that block it, where every way round
+    first pays negative progress; the path distance falls along the way round.
+    """
+
+    DISTANCES = ("euclidean", "path")
+    #: Path distance fields kept (robots' episodes at once, plus evaluation episodes).
+    CACHE = 64
+
+    def __init__(
+        self,
+        k_d: float = 10.0,
+        k_theta: float = 2.0,
+        distance: str = "euclidean",
+        resolution: float = 0.1,
+    ) -> None:
         for key, value in (("k_d", k_d), ("k_theta", k_theta)):
             if not value >= 0:
                 raise ValueError(f"reward.{key}: must be >= 0, got {value}")
+        if distance not in self.DISTANCES:
+            raise ValueError(
+                f"reward.terms.progress.distance: must be one of {', '.join(self.DISTANCES)}, "
+                f"got {distance!r}"
+            )
+        if not resolution > 0:
+            raise ValueError(f"reward.terms.progress.resolution: must be > 0 [m], got {resolution}")
         self.k_d, self.k_theta = float(k_d), float(k_theta)
+        self.distance, self.resolution = distance, float(resolution)
+        self._fields: OrderedDict[bytes, PathDistanceField] = OrderedDict()
+
+    def field(self, world: World, target: np.ndarray) -> PathDistanceField:
+        """The path distance field to ``target``'s position on ``world`` (cached)."""
+        key = world.obstacles.tobytes() + np.asarray(target[:2], dtype=float).tobytes()
+        field = self._fields.get(key)
+        if field is None:
+            field = PathDistanceField(world, target[:2], self.resolution)
+            self._fields[key] = field
+            if len(self._fields) > self.CACHE:
+                self._fields.popitem(last=False)
+        else:
+            self._fields.move_to_end(key)
+        return field
+
+    def path_progress(self, world: World | None, points: np.ndarray, target: np.ndarray) -> float:
+        """d_prev - d [m] for the path distance from points (2, 2) (before, after) to
+        ``target``: the straight distances where both see it, without building a field."""
+        if world is None:
+            raise ValueError(
+                "reward.terms.progress.distance=path: the transition carries no map (world)"
+            )
+        if in_sight(world, points, target).all():
+            d_prev, d = np.hypot(points[:, 0] - target[0], points[:, 1] - target[1])
+        else:
+            d_prev, d = self.field(world, target)(points)
+        return float(d_prev - d)
+
+    def _position_progress(self, t: Transition) -> float:
+        if self.distance == "euclidean":
+            return t.prev_distance - t.distance
+        points = np.stack([t.prev_pose[:2], t.pose[:2]])
+        return self.path_progress(t.world, points, t.target)
 
     def __call__(self, t: Transition) -> float:
         prev_error = abs(t.prev_orientation_error)
-        return self.k_d * (t.prev_distance - t.distance) + self.k_theta * (
+        return self.k_d * self._position_progress(t) + self.k_theta * (
             prev_error - abs(t.orientation_error)
         )
 
     def batch(self, t: TransitionBatch) -> np.ndarray:
+        if self.distance == "euclidean":
+            position = t.prev_distance - t.distance
+        else:
+            if t.worlds is None:
+                raise ValueError(
+                    "reward.terms.progress.distance=path: the transitions carry no maps (worlds)"
+                )
+            position = np.empty(len(t))
+            for i, world in enumerate(t.worlds.worlds):
+                points = np.stack([t.prev_pose[i, :2], t.pose[i, :2]])
+                position[i] = self.path_progress(world, points, t.target[i])
         prev_error = np.abs(t.prev_orientation_error)
-        return self.k_d * (t.prev_distance - t.distance) + self.k_theta * (
-            prev_error - np.abs(t.orientation_error)
-        )
+        return self.k_d * position + self.k_theta * (prev_error - np.abs(t.orientation_error))
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickled and deep-copied without the cached fields (they are rebuilt on use)."""
+        state = dict(self.__dict__)
+        state["_fields"] = OrderedDict()
+        return state
 
 
 class PoseReachedBonus(RewardTerm):

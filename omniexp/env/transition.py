@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from omniexp.sim.world import World, WorldBatch
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,6 +28,8 @@ class Transition:
         region_entered_before: the robot had been inside d0 before this step.
         wheel_speeds: the wheel speeds actually applied [rad/s], shape (3,).
         step: index of this step in the episode, from 1.
+        world: the episode's map (terms that need its obstacles read them here; ``None``
+            where the record was built without one).
     """
 
     prev_pose: np.ndarray
@@ -39,6 +45,7 @@ class Transition:
     region_entered_before: bool
     wheel_speeds: np.ndarray
     step: int
+    world: World | None = None
 
     @property
     def prev_orientation_error(self) -> float:
@@ -55,7 +62,8 @@ class TransitionBatch:
     ``target`` / ``wheel_speeds`` shape (N, 3), floats (N,) float64, flags (N,) bool,
     ``step`` (N,) int64. :meth:`transition` gives robot i's scalar record, :meth:`transitions`
     all of them (the fallback of terms and rules without a batched form). The arrays are
-    not to be changed once built.
+    not to be changed once built. ``worlds``: the robots' maps (robot i's is
+    ``worlds.worlds[i]``), ``None`` where the batch was built without them.
     """
 
     prev_pose: np.ndarray
@@ -71,6 +79,7 @@ class TransitionBatch:
     region_entered_before: np.ndarray
     wheel_speeds: np.ndarray
     step: np.ndarray
+    worlds: WorldBatch | None = None
     _scalar: list[Transition] = field(default_factory=list, repr=False, compare=False)
 
     def __len__(self) -> int:
@@ -104,4 +113,5 @@ class TransitionBatch:
             region_entered_before=bool(self.region_entered_before[i]),
             wheel_speeds=self.wheel_speeds[i].copy(),
             step=int(self.step[i]),
+            world=None if self.worlds is None else self.worlds.worlds[i],
         )

@@ -202,6 +202,7 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             region_entered_before=self._region_entered,
             wheel_speeds=wheels,
             step=self._steps,
+            worlds=self.worlds,
         )
         terms = {name: term.batch(t) for name, term in self.rewards.items()}
         total = np.zeros(n)

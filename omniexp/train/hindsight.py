@@ -24,6 +24,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.states import GoalRelativeState
 from omniexp.env.transition import Transition
 from omniexp.sim.angles import wrap
+from omniexp.sim.geodesic import in_sight
 
 STRATEGIES = ("future", "final")
 
@@ -43,6 +44,10 @@ class Hindsight:
             relabelled target (``agent.n_step``, :mod:`omniexp.train.nstep`): up to
             ``n_step`` steps, fewer where a rule ends the episode for that target or the
             episode's steps run out; its discount ``gamma^k``.
+        line_of_sight: store a copy only if its target is in straight sight of every pose
+            its n-step return reads (:func:`~omniexp.sim.geodesic.in_sight`), so that a path
+            distance reward (``reward.terms.progress.distance=path``) equals the straight
+            one there and needs no distance field per relabelled target.
     """
 
     def __init__(
@@ -53,6 +58,7 @@ class Hindsight:
         track_path: bool = False,
         n_step: int = 1,
         gamma: float = 1.0,
+        line_of_sight: bool = False,
     ) -> None:
         if goals < 0:
             raise ValueError(f"agent.her.goals: must be >= 0 (0 = off), got {goals}")
@@ -68,6 +74,7 @@ class Hindsight:
         self.env, self.goals, self.strategy = env, int(goals), strategy
         self.n_step, self.gamma = int(n_step), float(gamma)
         self.track_path = bool(track_path)
+        self.line_of_sight = bool(line_of_sight)
         self.poses: list[np.ndarray] = []  # track_path: the pose after each step
         self.actions: list[np.ndarray] = []
         self.flags: list[tuple[bool, bool]] = []  # (collided, out_of_map) per step
@@ -105,9 +112,14 @@ class Hindsight:
         else:
             later = np.full((steps, self.goals), steps - 1)
         observe = env.state_def.observe
+        stored = 0
         for t in range(steps):
             prev, pose = path[t], path[t + 1]
-            for j in later[t].tolist():
+            sighted = self._sighted(path, t, later[t]) if self.line_of_sight else None
+            for g, j in enumerate(later[t].tolist()):
+                if sighted is not None and not sighted[g]:
+                    continue
+                stored += 1
                 goal = path[j + 1]
                 reward, terminated = self._step_outcome(path, t, goal)
                 if buffer.discount is None:
@@ -133,7 +145,17 @@ class Hindsight:
                     self.gamma**k,
                 )
         self.clear()
-        return steps * self.goals
+        return stored
+
+    def _sighted(self, path: np.ndarray, t: int, later: np.ndarray) -> np.ndarray:
+        """Whether each relabelled target path[later + 1] (G,) is in sight of every pose the
+        copy of step t + 1 reads (path[t] ... path[t + n_step], within the episode); (G,)."""
+        window = path[t : min(t + self.n_step, len(path) - 1) + 1, :2]  # (W, 2)
+        goals = path[later + 1, :2]  # (G, 2)
+        points = np.repeat(window[None], len(goals), axis=0).reshape(-1, 2)
+        targets = np.repeat(goals, len(window), axis=0)
+        seen = in_sight(self.env.world, points, targets).reshape(len(goals), len(window))
+        return np.asarray(seen.all(axis=1))
 
     def _step_outcome(self, path: np.ndarray, t: int, goal: np.ndarray) -> tuple[float, bool]:
         """Step ``t + 1``'s reward and whether a rule ends the episode there, for ``goal``."""
@@ -163,6 +185,7 @@ class Hindsight:
             region_entered_before=bool((before <= d0).any()),
             wheel_speeds=self.wheels[t],
             step=t + 1,
+            world=self.env.world,
         )
 
     def clear(self) -> None:

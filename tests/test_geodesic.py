@@ -1,0 +1,124 @@
+"""The path distance field (omniexp/sim/geodesic.py) and the progress term that reads it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from omniexp.env.shaping import PoseProgress
+from omniexp.env.transition import Transition, TransitionBatch
+from omniexp.sim.geodesic import PathDistanceField, in_sight
+from omniexp.sim.world import World, WorldBatch
+
+ROBOT = 0.125
+
+
+def around_one_disc(a: float, rho: float) -> float:
+    """The shortest path [m] between two points 2a apart, each a from the centre of a disc of
+    radius rho on the line between them: two tangents and the arc between them."""
+    return 2 * math.sqrt(a * a - rho * rho) + rho * (math.pi - 2 * math.acos(rho / a))
+
+
+def test_without_obstacles_it_is_the_straight_distance() -> None:
+    field = PathDistanceField(World(obstacles=np.zeros((0, 3))), np.array([3.0, 4.0]))
+    rng = np.random.default_rng(0)
+    points = rng.uniform(0.2, 9.8, (200, 2))
+    want = np.hypot(points[:, 0] - 3.0, points[:, 1] - 4.0)
+    np.testing.assert_allclose(field(points), want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("resolution", [0.1, 0.05])
+def test_behind_one_disc_it_is_the_way_round(resolution: float) -> None:
+    """The grid path is the analytic shortest path to within its 16-connected error (3%),
+    never shorter than it by more than a grid step."""
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    field = PathDistanceField(world, np.array([8.0, 5.0]), resolution)
+    got = float(field(np.array([[2.0, 5.0]]))[0])
+    want = around_one_disc(3.0, 1.0 + ROBOT)
+    assert want - resolution <= got <= want * 1.03
+    assert got > 6.0  # the straight line, 6 m, is blocked
+
+
+def test_it_is_continuous_across_the_shadow_of_an_obstacle() -> None:
+    """Along a line that crosses the edge of the region that sees the goal, one 1 cm step
+    changes the distance by at most a little more than 1 cm (no jump at the edge)."""
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    field = PathDistanceField(world, np.array([8.0, 5.0]), 0.1)
+    ys = np.arange(5.0, 8.0, 0.01)
+    points = np.stack([np.full_like(ys, 2.0), ys], axis=1)
+    seen = in_sight(world, points, np.array([8.0, 5.0]))
+    assert seen.any() and not seen.all()  # the line does cross the edge
+    steps = np.abs(np.diff(field(points)))
+    assert steps.max() < 0.012
+
+
+def test_a_passage_narrower_than_the_robot_is_not_taken() -> None:
+    """Two discs 0.2 m apart (the robot is 0.25 m wide) form one wall: the distance through
+    the gap is not offered; the way round both is."""
+    world = World(obstacles=np.array([[5.0, 3.9, 1.0], [5.0, 6.1, 1.0]]))
+    goal = np.array([8.0, 5.0])
+    field = PathDistanceField(world, goal, 0.05)
+    got = float(field(np.array([[2.0, 5.0]]))[0])
+    assert not in_sight(world, np.array([[2.0, 5.0]]), goal)[0]
+    assert got > 7.0  # through the gap it would be 6 m
+
+
+def test_every_point_has_a_finite_distance() -> None:
+    """Inside an obstacle, or cut off from the goal, the field is still finite."""
+    world = World(obstacles=np.array([[5.0, 5.0, 1.5], [1.0, 1.0, 1.0]]))
+    field = PathDistanceField(world, np.array([8.0, 8.0]), 0.1)
+    xs = np.linspace(0.0, 10.0, 41)
+    points = np.stack(np.meshgrid(xs, xs), axis=-1).reshape(-1, 2)
+    assert np.isfinite(field(points)).all()
+
+
+def _transition(prev: np.ndarray, pose: np.ndarray, target: np.ndarray, world: World) -> Transition:
+    return Transition(
+        prev_pose=prev,
+        pose=pose,
+        target=target,
+        prev_distance=math.hypot(*(prev[:2] - target[:2])),
+        distance=math.hypot(*(pose[:2] - target[:2])),
+        orientation_error=float(target[2] - pose[2]),
+        orientation_change=0.0,
+        collided=False,
+        out_of_map=False,
+        in_region=False,
+        region_entered_before=False,
+        wheel_speeds=np.zeros(3),
+        step=1,
+        world=world,
+    )
+
+
+def test_path_progress_pays_the_way_round_and_equals_straight_in_sight() -> None:
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    target = np.array([8.0, 5.0, 0.0])
+    straight, path = PoseProgress(), PoseProgress(distance="path")
+    # behind the disc, stepping sideways toward the way round: no straight progress
+    # (the straight distance grows), positive path progress
+    side = _transition(np.array([2.0, 5.0, 0.0]), np.array([2.0, 5.06, 0.0]), target, world)
+    assert straight(side) < 0 < path(side)
+    # in sight of the target both are the same
+    near = _transition(np.array([7.0, 6.0, 0.0]), np.array([7.05, 5.98, 0.0]), target, world)
+    assert path(near) == straight(near)
+    # the batched form is the scalar one, robot by robot
+    other = World(obstacles=np.array([[4.0, 6.0, 0.8]]))
+    ts = [side, near, _transition(side.prev_pose, side.pose, target, other)]
+    names = [n for n in Transition.__slots__ if n != "world"]
+    arrays = {name: np.array([getattr(t, name) for t in ts]) for name in names}
+    batch = TransitionBatch(**arrays, worlds=WorldBatch([world, world, other]))
+    np.testing.assert_allclose(path.batch(batch), [path(t) for t in ts], rtol=1e-12)
+
+
+def test_path_progress_settings_name_the_key() -> None:
+    with pytest.raises(ValueError, match=r"^reward\.terms\.progress\.distance: must be one of"):
+        PoseProgress(distance="manhattan")
+    with pytest.raises(ValueError, match=r"^reward\.terms\.progress\.resolution: must be > 0"):
+        PoseProgress(distance="path", resolution=0.0)
+    side = _transition(np.zeros(3), np.zeros(3), np.ones(3), World())
+    no_map = Transition(**{**{k: getattr(side, k) for k in side.__slots__}, "world": None})
+    with pytest.raises(ValueError, match="carries no map"):
+        PoseProgress(distance="path")(no_map)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_rewards_terminations import transition
 
 from omniexp.env.shaping import PoseProgress
 from omniexp.env.transition import Transition, TransitionBatch
@@ -75,7 +77,7 @@ def test_every_point_has_a_finite_distance() -> None:
 
 
 def _transition(prev: np.ndarray, pose: np.ndarray, target: np.ndarray, world: World) -> Transition:
-    return Transition(
+    return transition(
         prev_pose=prev,
         pose=pose,
         target=target,
@@ -83,12 +85,6 @@ def _transition(prev: np.ndarray, pose: np.ndarray, target: np.ndarray, world: W
         distance=math.hypot(*(pose[:2] - target[:2])),
         orientation_error=float(target[2] - pose[2]),
         orientation_change=0.0,
-        collided=False,
-        out_of_map=False,
-        in_region=False,
-        region_entered_before=False,
-        wheel_speeds=np.zeros(3),
-        step=1,
         world=world,
     )
 
@@ -119,6 +115,6 @@ def test_path_progress_settings_name_the_key() -> None:
     with pytest.raises(ValueError, match=r"^reward\.terms\.progress\.resolution: must be > 0"):
         PoseProgress(distance="path", resolution=0.0)
     side = _transition(np.zeros(3), np.zeros(3), np.ones(3), World())
-    no_map = Transition(**{**{k: getattr(side, k) for k in side.__slots__}, "world": None})
+    no_map = replace(side, world=None)
     with pytest.raises(ValueError, match="carries no map"):
         PoseProgress(distance="path")(no_map)

@@ -163,7 +163,9 @@ def peer(session: nox.Session) -> None:
 
     ``nox -s peer -- --steps 2000 --seed 0``; arguments go to the script (``--steps``
     defaults to any_pose's budget, 1M env steps: hours). The run folder is
-    multirun/peer/seed_<S>/ unless ``--out`` says.
+    multirun/peer/seed_<S>/ unless ``--out`` says. A budget longer than a machine session:
+    ``-- --seed 0 --max-minutes 150 --checkpoint-minutes 30``, then ``-- --seed 0 --resume``
+    (with ``--max-minutes`` again) in the next one.
     """
     install(session)
     args = list(session.posargs)

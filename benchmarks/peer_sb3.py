@@ -37,6 +37,18 @@ and target from random starts). ``--eval-interval N`` runs the run's *validation
 ``--max-minutes M`` after M minutes of wall time (``metrics.json`` ``stopped``: ``rate``,
 ``time`` or ``budget``). benchmarks/bench_solve.py reads them.
 
+``--checkpoint-minutes M`` saves the model, its replay buffer (with HER's episodes) and the
+env steps and training wall time so far into ``--out``/checkpoint/ every M minutes of wall time
+(written to a new folder, then swapped in); ``--resume`` continues from there to the budget of
+the folder's ``resolved_config.yaml``, so a peer whose budget is longer than one machine session
+is trained over several. SB3 restores the networks, optimisers, entropy coefficient and replay
+buffer but not the random generators' states nor the interrupted episode (its steps stay in
+the buffer as a truncated episode, ``truncate_last_trajectory``): a resumed peer is a valid
+run of the same budget, not the one an uninterrupted run would have been. ``metrics.json``
+counts the wall time of every part (``wall_time_s``), ``resumed``, how many parts followed
+the first, and ``replay_at_resume``, the transitions the last part's replay buffer began with
+(one fewer than its steps where a callback stopped the part before SB3 stored that step).
+
 The run folder ``--out``: ``resolved_config.yaml`` (the episodes' config: ``omniexp.evaluate``
 rebuilds the test set from it, ``trainer.test_episodes`` episodes from ``trainer.test_seed``),
 ``model.zip``, ``peer.json`` (algorithm, hyperparameters, their source), ``metrics.json``
@@ -122,13 +134,37 @@ class Validation:
     interval: int = 0
     stop_at: float | None = None
     max_minutes: float | None = None
+    checkpoint_minutes: float | None = None
 
 
-def validation_callback(cfg: DictConfig, out: Path, plan: Validation) -> Any:
+CHECKPOINT = "checkpoint"  # the folder in --out: model.zip, replay.pkl, progress.json
+
+
+def save_checkpoint(model: Any, out: Path, wall_time_s: float, parts: int) -> None:
+    """The model, its replay buffer and the progress so far into ``out``/checkpoint/, built
+    beside it and swapped in, so an interruption leaves the previous checkpoint whole."""
+    new, old = out / f"{CHECKPOINT}.new", out / f"{CHECKPOINT}.old"
+    shutil.rmtree(new, ignore_errors=True)
+    new.mkdir()
+    model.save(new / "model.zip")
+    model.save_replay_buffer(new / "replay.pkl")
+    progress = {"env_steps": int(model.num_timesteps), "wall_time_s": wall_time_s, "parts": parts}
+    write_json(new / "progress.json", progress)
+    if (out / CHECKPOINT).exists():
+        (out / CHECKPOINT).rename(old)
+    new.rename(out / CHECKPOINT)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def validation_callback(
+    cfg: DictConfig, out: Path, plan: Validation, wall_before: float = 0.0, parts: int = 0
+) -> Any:
     """An SB3 callback that runs ``cfg``'s validation episodes (omniexp's protocol: the same
     episodes, rules and tolerance as an omniexp run's ``val_*``) every ``plan.interval`` env
-    steps, appends them to ``out/evaluations.jsonl`` and stops training as ``plan`` says;
-    its ``stopped`` is ``rate``, ``time`` or ``budget``."""
+    steps, appends them to ``out/evaluations.jsonl``, saves a checkpoint every
+    ``plan.checkpoint_minutes`` and stops training as ``plan`` says; its ``stopped`` is
+    ``rate``, ``time`` or ``budget``. ``wall_before``: training wall time [s] of the parts
+    before this one (a resumed peer); ``parts``: how many there were."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from omniexp.build import goal_observer, make_env
@@ -153,20 +189,25 @@ def validation_callback(cfg: DictConfig, out: Path, plan: Validation) -> Any:
         stopped = "budget"
 
         def _on_training_start(self) -> None:
-            self.started = time.perf_counter()
+            self.started = self.saved = time.perf_counter()
 
         def _on_step(self) -> bool:
             if plan.interval and self.num_timesteps % plan.interval == 0:
                 policy = GoalPolicy(self.model, env, observer)
                 summary, _ = run_set(env, policy, tasks, tol)
                 row = {"step": int(self.num_timesteps)}
-                row["wall_time_s"] = time.perf_counter() - self.started
+                row["wall_time_s"] = wall_before + time.perf_counter() - self.started
                 row |= {f"val_{k}": v for k, v in summary.items()}
                 with log.open("a") as f:
                     f.write(json.dumps(row) + "\n")
                 if plan.stop_at is not None and summary["within_goal_rate"] >= plan.stop_at:
                     self.stopped = "rate"
                     return False
+            every = plan.checkpoint_minutes
+            if every is not None and time.perf_counter() - self.saved >= 60.0 * every:
+                wall = wall_before + time.perf_counter() - self.started
+                save_checkpoint(self.model, out, wall, parts)
+                self.saved = time.perf_counter()
             limit = None if plan.max_minutes is None else 60.0 * plan.max_minutes
             if limit is not None and time.perf_counter() - self.started >= limit:
                 self.stopped = "time"
@@ -177,41 +218,84 @@ def validation_callback(cfg: DictConfig, out: Path, plan: Validation) -> Any:
 
 
 def train_peer(
-    cfg: DictConfig, out: Path, hp: dict[str, Any], plan: Validation | None = None
+    cfg: DictConfig,
+    out: Path,
+    hp: dict[str, Any],
+    plan: Validation | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Train SAC + HER for ``trainer.total_steps`` env steps (or until ``plan`` stops it);
-    write the model, peer.json and metrics.json into ``out``; return the metrics."""
+    """Train SAC + HER for ``trainer.total_steps`` env steps (or until ``plan`` stops it),
+    from ``out``/checkpoint/ if ``resume``; write the model, peer.json and metrics.json into
+    ``out``; return the metrics."""
     import torch
     from stable_baselines3 import SAC, HerReplayBuffer
 
     torch.set_num_threads(1)
     seed, steps = int(cfg.seed), int(cfg.trainer.total_steps)
     env = make_goal_env(cfg)
-    record = {"algorithm": "SAC", "replay_buffer": "HerReplayBuffer", "hyperparameters": hp}
-    write_json(out / "peer.json", record | {"source": ZOO, "seed": seed, "code": code_version()})
-    model = SAC(
-        "MultiInputPolicy",
-        env,
-        replay_buffer_class=HerReplayBuffer,
-        seed=seed,
-        device="cpu",
-        verbose=0,
-        **copy.deepcopy(hp),  # SB3 adds its defaults to policy_kwargs
-    )
-    callback = validation_callback(cfg, out, plan) if plan is not None else None
+    wall_before, parts, resumed_with = 0.0, 0, 0
+    if resume:
+        checkpoint = out / CHECKPOINT
+        progress = json.loads((checkpoint / "progress.json").read_text())
+        model = SAC.load(checkpoint / "model.zip", env=env, device="cpu")
+        model.load_replay_buffer(checkpoint / "replay.pkl")
+        wall_before, parts = float(progress["wall_time_s"]), int(progress["parts"]) + 1
+        resumed_with = int(model.replay_buffer.size())  # transitions (one env: = steps)
+    else:
+        record = {"algorithm": "SAC", "replay_buffer": "HerReplayBuffer", "hyperparameters": hp}
+        code = {"source": ZOO, "seed": seed, "code": code_version()}
+        write_json(out / "peer.json", record | code)
+        model = SAC(
+            "MultiInputPolicy",
+            env,
+            replay_buffer_class=HerReplayBuffer,
+            seed=seed,
+            device="cpu",
+            verbose=0,
+            **copy.deepcopy(hp),  # SB3 adds its defaults to policy_kwargs
+        )
+    plan = plan or Validation()
+    callback = validation_callback(cfg, out, plan, wall_before, parts)
     started = time.perf_counter()
-    model.learn(total_timesteps=steps, callback=callback)
-    wall = time.perf_counter() - started
+    model.learn(
+        total_timesteps=steps - int(model.num_timesteps),
+        callback=callback,
+        reset_num_timesteps=not resume,
+    )
+    wall = wall_before + time.perf_counter() - started
     model.save(out / "model.zip")
+    if plan.checkpoint_minutes is not None and model.num_timesteps < steps:
+        save_checkpoint(model, out, wall, parts)  # stopped early: the next part starts here
     metrics = {
         "env_steps": int(model.num_timesteps),
         "wall_time_s": wall,
         "steps_per_s": model.num_timesteps / wall if wall > 0 else float("nan"),
         "seed": seed,
-        "stopped": callback.stopped if callback is not None else "budget",
+        "stopped": callback.stopped,
+        "resumed": parts,
+        "replay_at_resume": resumed_with,
     }
     write_json(out / "metrics.json", metrics)
     return metrics
+
+
+def resumed_config(args: argparse.Namespace) -> tuple[DictConfig, dict[str, Any]]:
+    """The config and hyperparameters of the peer in ``args.out`` to resume; a one-line error
+    if there is no checkpoint or the options would change the run."""
+    from omegaconf import OmegaConf
+
+    if not (args.out / CHECKPOINT / "progress.json").is_file():
+        raise ConfigError(f"--resume: {args.out} has no {CHECKPOINT}/ to continue")
+    changes = args.overwrite or args.overrides or args.steps is not None
+    if changes or args.net_arch is not None or args.batch_size is not None:
+        raise ConfigError(
+            "--resume: continues the folder's own run; drop --overwrite, --steps, --net-arch, "
+            "--batch-size and overrides"
+        )
+    cfg = OmegaConf.load(args.out / "resolved_config.yaml")
+    assert isinstance(cfg, DictConfig)
+    hp = json.loads((args.out / "peer.json").read_text())["hyperparameters"]
+    return cfg, hp
 
 
 def _net_arch(text: str) -> list[int]:
@@ -240,6 +324,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eval-interval", type=int, default=0, help="validate every N steps")
     parser.add_argument("--stop-at", type=float, help="stop at this validation within-goal rate")
     parser.add_argument("--max-minutes", type=float, help="stop after this much wall time")
+    parser.add_argument(
+        "--checkpoint-minutes", type=float, help="save a checkpoint every M minutes"
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue --out's checkpoint to its budget"
+    )
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of the episodes' config")
     args = parser.parse_args(argv)
     try:
@@ -255,20 +345,27 @@ def main(argv: list[str] | None = None) -> int:
             )
         if args.max_minutes is not None and not args.max_minutes > 0:
             raise ConfigError(f"--max-minutes: must be > 0, got {args.max_minutes}")
-        if (args.out / "model.zip").exists():
-            if not args.overwrite:
-                raise ConfigError(f"--out: {args.out} holds a peer; pass --overwrite")
-            shutil.rmtree(args.out)
-        cfg = compose_config(args.seed, args.steps, args.overrides, args.experiment)
-        hp = hyperparameters(cfg, args.net_arch, args.batch_size)
-        args.out.mkdir(parents=True, exist_ok=True)
-        write_resolved_config(args.out, cfg)
+        if args.checkpoint_minutes is not None and not args.checkpoint_minutes > 0:
+            raise ConfigError(f"--checkpoint-minutes: must be > 0, got {args.checkpoint_minutes}")
+        if args.resume:
+            cfg, hp = resumed_config(args)
+        else:
+            if (args.out / "model.zip").exists() or (args.out / CHECKPOINT).exists():
+                if not args.overwrite:
+                    raise ConfigError(
+                        f"--out: {args.out} holds a peer; pass --resume or --overwrite"
+                    )
+                shutil.rmtree(args.out)
+            cfg = compose_config(args.seed, args.steps, args.overrides, args.experiment)
+            hp = hyperparameters(cfg, args.net_arch, args.batch_size)
+            args.out.mkdir(parents=True, exist_ok=True)
+            write_resolved_config(args.out, cfg)
     except (*USER_ERRORS, HydraException, OSError, ValueError) as exc:  # one line
         print(f"error: {error_line(exc)}", file=sys.stderr)
         return 2
     print(f"peer: SAC + HER, {cfg.trainer.total_steps} env steps, seed {cfg.seed} -> {args.out}")
-    plan = Validation(args.eval_interval, args.stop_at, args.max_minutes)
-    metrics = train_peer(cfg, args.out, hp, plan)
+    plan = Validation(args.eval_interval, args.stop_at, args.max_minutes, args.checkpoint_minutes)
+    metrics = train_peer(cfg, args.out, hp, plan, resume=args.resume)
     rate = f"{metrics['wall_time_s']:.1f} s ({metrics['steps_per_s']:.1f} steps/s)"
     print(f"trained: {metrics['env_steps']} env steps in {rate}; evaluating")
     from omniexp.evaluate import main as evaluate

@@ -220,6 +220,34 @@ def test_a_trained_peer_is_evaluated_like_a_run(tmp_path: Path) -> None:
     assert peer.main(["--steps", "300", "--out", str(out)]) == 2
 
 
+@pytest.mark.filterwarnings("ignore:The last trajectory in the replay buffer will be truncated")
+def test_a_peer_stopped_by_time_resumes_from_its_checkpoint_to_the_budget(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    """Part one stops on --max-minutes and leaves a checkpoint; --resume continues it to the
+    budget in the folder's config, with the replay buffer it had, and counts both parts."""
+    peer, out = load_peer_script(), tmp_path / "peer"
+    small = ["--net-arch", "32,32", "--batch-size", "32"]
+    overrides = ["env.max_episode_steps=100", "trainer.test_episodes=2"]
+    timing = ["--max-minutes", "0.002", "--checkpoint-minutes", "0.001"]
+    args = ["--steps", "400", "--out", str(out), *small, *timing, *overrides]
+    assert peer.main(args) == 0
+    first = json.loads((out / "checkpoint" / "progress.json").read_text())
+    part = json.loads((out / "metrics.json").read_text())
+    assert part["stopped"] == "time" and 0 < first["env_steps"] == part["env_steps"] < 400
+    # a second start without --resume refuses to replace it; --resume with changes refuses
+    assert peer.main(["--steps", "400", "--out", str(out)]) == 2
+    assert peer.main(["--resume", "--out", str(out), "--steps", "500"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert peer.main(["--resume", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["env_steps"] == 400 and metrics["resumed"] == 1
+    # the buffer came back (SB3 stores a step after the callback that stopped the part)
+    assert metrics["replay_at_resume"] in (first["env_steps"] - 1, first["env_steps"])
+    assert metrics["stopped"] == "budget" and metrics["wall_time_s"] > part["wall_time_s"]
+    assert not (out / "checkpoint.new").exists()
+
+
 def test_a_model_for_another_goal_env_is_a_one_line_error(
     any_pose_yaml: Path, compose_cfg: Callable[..., DictConfig], tmp_path: Path, capsys: Any
 ) -> None:

@@ -282,17 +282,39 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
     settings = make_settings(cfg)
     goals, strategy = int(cfg.agent.her.goals), str(cfg.agent.her.strategy)
     sight = bool(cfg.agent.her.get("line_of_sight", False))
+    progress = cfg.reward.get("terms", {}).get("progress") or {}
+    # a path progress that pays nothing on a crash reads no distance at the crash pose
+    crash = (
+        sight and progress.get("distance") == "path" and not progress.get("crash_progress", True)
+    )
     steps, gamma = n_step(cfg), float(cfg.agent.gamma)
     train_env: OmniPoseEnv | OmniPoseVectorEnv = env
     try:
         returns = NStepReturns(steps, gamma, num_envs) if steps > 1 else None
         hindsight = [
-            Hindsight(env, goals, strategy, n_step=steps, gamma=gamma, line_of_sight=sight)
+            Hindsight(
+                env,
+                goals,
+                strategy,
+                n_step=steps,
+                gamma=gamma,
+                line_of_sight=sight,
+                crash_in_sight=crash,
+            )
         ]
         if num_envs != 1:  # N robots, each with its own episode recorder
             vec = make_vector_env(cfg, num_envs)
             hindsight = [
-                Hindsight(r, goals, strategy, True, n_step=steps, gamma=gamma, line_of_sight=sight)
+                Hindsight(
+                    r,
+                    goals,
+                    strategy,
+                    track_path=True,
+                    n_step=steps,
+                    gamma=gamma,
+                    line_of_sight=sight,
+                    crash_in_sight=crash,
+                )
                 for r in vec.robots
             ]
             train_env = vec

@@ -118,3 +118,27 @@ def test_path_progress_settings_name_the_key() -> None:
     no_map = replace(side, world=None)
     with pytest.raises(ValueError, match="carries no map"):
         PoseProgress(distance="path")(no_map)
+
+
+def test_without_crash_progress_a_crash_step_pays_no_position_progress() -> None:
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    target = np.array([8.0, 5.0, 0.0])
+    paid, unpaid = (
+        PoseProgress(distance="path"),
+        PoseProgress(distance="path", crash_progress=False),
+    )
+    # a step into the obstacle: the pose after it is inside the grown disc
+    hit = replace(
+        _transition(np.array([3.8, 5.0, 0.0]), np.array([3.86, 5.0, 0.0]), target, world),
+        collided=True,
+    )
+    assert unpaid(hit) == 0.0 != paid(hit)  # orientation progress is 0 here (heading on target)
+    assert not unpaid._fields  # no distance was read at the crash pose
+    ok = _transition(np.array([2.0, 5.0, 0.0]), np.array([2.0, 5.06, 0.0]), target, world)
+    assert unpaid(ok) == paid(ok)
+    names = [n for n in Transition.__slots__ if n != "world"]
+    batch = TransitionBatch(
+        **{name: np.array([getattr(t, name) for t in (hit, ok)]) for name in names},
+        worlds=WorldBatch([world, world]),
+    )
+    np.testing.assert_allclose(unpaid.batch(batch), [unpaid(hit), unpaid(ok)], rtol=1e-12)

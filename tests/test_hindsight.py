@@ -9,10 +9,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from test_rewards_terminations import FORWARD
 from test_trainer import compose_tiny, run_killed_and_resumed, run_tiny
 
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.build import ConfigError, make_env, make_trainer
+from omniexp.env.tasks import Task
 from omniexp.sim.geodesic import in_sight
 from omniexp.train.hindsight import Hindsight
 
@@ -47,11 +49,18 @@ def _episode(env: Any, seed: int, steps: int) -> tuple[list, Hindsight]:
     return real, her
 
 
-@pytest.mark.parametrize("distance", ["euclidean", "path"])
+@pytest.mark.parametrize(
+    "progress",
+    [
+        ["reward.terms.progress.distance=euclidean"],
+        ["reward.terms.progress.distance=path"],
+        ["reward.terms.progress.distance=path", "reward.terms.progress.crash_progress=false"],
+    ],
+)
 def test_relabelling_with_the_episode_target_reproduces_the_env_transitions(
-    distance: str,
+    progress: list[str],
 ) -> None:
-    env = make_env(compose_tiny(*ANY_POSE, f"reward.terms.progress.distance={distance}"))
+    env = make_env(compose_tiny(*ANY_POSE, *progress))
     real, her = _episode(env, 3, 60)
     path, target = env.path, env.target
     for t, (obs, _action, reward, next_obs, terminated) in enumerate(real):
@@ -173,6 +182,49 @@ def test_a_run_with_relabelling_resumes_bit_for_bit(
     plain = run_tiny(tmp_path / "plain", *ANY_POSE, "trainer.checkpoint_interval=50")
     plain = {k: v for k, v in plain.items() if k in want}
     assert json.dumps(plain, sort_keys=True) != json.dumps(want, sort_keys=True)
+
+
+def test_crash_in_sight_keeps_the_copies_of_the_steps_before_a_collision(
+    tmp_path: Path,
+) -> None:
+    """A collision's pose sees nothing: ``line_of_sight`` drops every copy whose 3-step return
+    reads it; with a progress that pays nothing on a crash (``crash_progress=false``, which
+    makes the trainer set ``crash_in_sight``) those copies are kept and need no field."""
+    overrides = [
+        *ANY_POSE,
+        "agent.n_step=3",
+        "agent.her.goals=2",
+        "agent.her.line_of_sight=true",
+        "reward.terms.progress.distance=path",
+        "reward.terms.progress.crash_progress=false",
+    ]
+    trainer = make_trainer(compose_tiny(*overrides), tmp_path)
+    assert trainer.hindsight.crash_in_sight
+    env = make_env(compose_tiny(*overrides))
+    # straight into an obstacle that blocks the way to the target
+    task = Task(
+        start=np.array([3.3, 5.0, 0.0]),
+        target=np.array([8.0, 5.0, 0.0]),
+        obstacles=np.array([[5.0, 5.0, 1.0]]),
+        layout_seed=0,
+    )
+    env.reset(options={"task": task})
+    her = Hindsight(env, 2, n_step=3, gamma=0.98, line_of_sight=True)
+    info: dict[str, Any] = {"collision": False}
+    while not info["collision"]:
+        *_, terminated, _, info = env.step(FORWARD)
+        her.record(FORWARD, info)
+    assert terminated
+    # the step before the collision, relabelled with its own pose: its return reads the crash
+    t = len(her.actions) - 2
+    goals = np.array([t, t])
+    assert not her._sighted(env.path, t, goals).any()
+    her.crash_in_sight = True
+    assert her._sighted(env.path, t, goals).all()
+    env.rewards["progress"]._fields.clear()
+    buffer = ReplayBuffer(1000, env.observation_space.shape[0], 3, discounts=True)
+    her.relabel(buffer, np.random.default_rng(0))
+    assert len(buffer) > 0 and not env.rewards["progress"]._fields  # no field was built
 
 
 def test_a_run_with_path_distance_and_line_of_sight_resumes_bit_for_bit(

@@ -70,6 +70,7 @@ ADDED_OFF = {
     "agent.her.line_of_sight": False,
     "reward.terms.progress.distance": "euclidean",
     "reward.terms.progress.resolution": 0.1,
+    "reward.terms.progress.crash_progress": True,
 }
 #: Keys that change what a run prints or logs, not what it learns.
 COSMETIC = {"trainer.progress", "trainer.eval_images"}

@@ -31,6 +31,7 @@ terms:
     k_theta: ${reward.k_theta}
     distance: euclidean  # euclidean | path (around the obstacles; omniexp/sim/geodesic.py)
     resolution: 0.1      # [m] grid spacing of the path distance behind obstacles
+    crash_progress: true # the step ending in a collision / off the map pays its progress
   log_progress:
     _target_: omniexp.env.shaping.LogPoseProgress
     k_logd: ${reward.k_logd}

@@ -28,6 +28,11 @@ class PoseProgress(RewardTerm):
     the target is out of sight; equal to the straight line where it is in sight). The
     straight line has local minima in front of obstacles that block it, where every way round
     first pays negative progress; the path distance falls along the way round.
+
+    ``crash_progress``: whether the step that ends in a collision or off the map pays its
+    position progress (true, as the straight distance always does). False: it pays none, so
+    the path distance is never read at a pose inside an obstacle or beyond the map (a
+    relabelled copy of that step needs no distance field, ``agent.her.line_of_sight``).
     """
 
     DISTANCES = ("euclidean", "path")
@@ -40,6 +45,7 @@ class PoseProgress(RewardTerm):
         k_theta: float = 2.0,
         distance: str = "euclidean",
         resolution: float = 0.1,
+        crash_progress: bool = True,
     ) -> None:
         for key, value in (("k_d", k_d), ("k_theta", k_theta)):
             if not value >= 0:
@@ -53,6 +59,7 @@ class PoseProgress(RewardTerm):
             raise ValueError(f"reward.terms.progress.resolution: must be > 0 [m], got {resolution}")
         self.k_d, self.k_theta = float(k_d), float(k_theta)
         self.distance, self.resolution = distance, float(resolution)
+        self.crash_progress = bool(crash_progress)
         self._fields: OrderedDict[bytes, PathDistanceField] = OrderedDict()
 
     def field(self, world: World, target: np.ndarray) -> PathDistanceField:
@@ -82,6 +89,8 @@ class PoseProgress(RewardTerm):
         return float(d_prev - d)
 
     def _position_progress(self, t: Transition) -> float:
+        if not self.crash_progress and (t.collided or t.out_of_map):
+            return 0.0
         if self.distance == "euclidean":
             return t.prev_distance - t.distance
         points = np.stack([t.prev_pose[:2], t.pose[:2]])
@@ -94,6 +103,7 @@ class PoseProgress(RewardTerm):
         )
 
     def batch(self, t: TransitionBatch) -> np.ndarray:
+        crashed = (t.collided | t.out_of_map) if not self.crash_progress else None
         if self.distance == "euclidean":
             position = t.prev_distance - t.distance
         else:
@@ -101,10 +111,14 @@ class PoseProgress(RewardTerm):
                 raise ValueError(
                     "reward.terms.progress.distance=path: the transitions carry no maps (worlds)"
                 )
-            position = np.empty(len(t))
+            position = np.zeros(len(t))
             for i, world in enumerate(t.worlds.worlds):
+                if crashed is not None and crashed[i]:
+                    continue
                 points = np.stack([t.prev_pose[i, :2], t.pose[i, :2]])
                 position[i] = self.path_progress(world, points, t.target[i])
+        if crashed is not None:
+            position = np.where(crashed, 0.0, position)
         prev_error = np.abs(t.prev_orientation_error)
         return self.k_d * position + self.k_theta * (prev_error - np.abs(t.orientation_error))
 

@@ -48,6 +48,10 @@ class Hindsight:
             its n-step return reads (:func:`~omniexp.sim.geodesic.in_sight`), so that a path
             distance reward (``reward.terms.progress.distance=path``) equals the straight
             one there and needs no distance field per relabelled target.
+        crash_in_sight: with ``line_of_sight``, a pose that ends its step in a collision or
+            off the map is not tested (the path distance progress with
+            ``crash_progress=false`` reads no distance there); otherwise it sees nothing, and
+            every copy whose return reads it is dropped.
     """
 
     def __init__(
@@ -59,6 +63,7 @@ class Hindsight:
         n_step: int = 1,
         gamma: float = 1.0,
         line_of_sight: bool = False,
+        crash_in_sight: bool = False,
     ) -> None:
         if goals < 0:
             raise ValueError(f"agent.her.goals: must be >= 0 (0 = off), got {goals}")
@@ -75,6 +80,7 @@ class Hindsight:
         self.n_step, self.gamma = int(n_step), float(gamma)
         self.track_path = bool(track_path)
         self.line_of_sight = bool(line_of_sight)
+        self.crash_in_sight = bool(crash_in_sight)
         self.poses: list[np.ndarray] = []  # track_path: the pose after each step
         self.actions: list[np.ndarray] = []
         self.flags: list[tuple[bool, bool]] = []  # (collided, out_of_map) per step
@@ -151,6 +157,9 @@ class Hindsight:
         """Whether each relabelled target path[later + 1] (G,) is in sight of every pose the
         copy of step t + 1 reads (path[t] ... path[t + n_step], within the episode); (G,)."""
         window = path[t : min(t + self.n_step, len(path) - 1) + 1, :2]  # (W, 2)
+        if self.crash_in_sight:  # path[t + w] ends step t + w: flags[t + w - 1]
+            crashed = [w > 0 and any(self.flags[t + w - 1]) for w in range(len(window))]
+            window = window[~np.array(crashed)]
         goals = path[later + 1, :2]  # (G, 2)
         points = np.repeat(window[None], len(goals), axis=0).reshape(-1, 2)
         targets = np.repeat(goals, len(window), axis=0)

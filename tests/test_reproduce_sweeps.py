@@ -72,8 +72,9 @@ ADDED_OFF = {
     "reward.terms.progress.resolution": 0.1,
     "reward.terms.progress.crash_progress": True,
 }
-#: Keys that change what a run prints or logs, not what it learns.
-COSMETIC = {"trainer.progress", "trainer.eval_images"}
+#: Keys that change what a run prints, logs or saves, not what it learns (resume is exact
+#: from any checkpoint step: tests/test_trainer.py).
+COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_interval"}
 
 
 @pytest.mark.parametrize(
@@ -100,6 +101,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images"}
         ("ANY_POSE_A24", "a24_critic_256x256"),
         ("ANY_POSE_A27", "a27_batch_256"),
         ("ANY_POSE_A28", "a28_sense_walls"),
+        ("ANY_POSE_A29", "a29_path_distance"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

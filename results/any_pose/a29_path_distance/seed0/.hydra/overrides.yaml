@@ -1,0 +1,6 @@
+- experiment=any_pose
+- reward.terms.progress.distance=path
+- agent.her.line_of_sight=true
+- seed=0
+- trainer.progress=false
+- trainer.checkpoint_interval=250000

@@ -255,6 +255,10 @@ ANY_POSE_A29 = [
 #: a29 whose collision steps pay no progress, so HER keeps the copies whose return reads a
 #: collision pose (a29 drops them all: that pose sees no target)
 ANY_POSE_A30 = [*ANY_POSE_A29, "reward.terms.progress.crash_progress=false"]
+#: a30 observing a planner's way round: the body-frame direction in which the shortest
+#: collision-free path to the target leaves the robot and its detour (a27's stalls face
+#: obstacles whose way round the two nearest-obstacle readings do not show)
+ANY_POSE_A31 = [*ANY_POSE_A30, "state.path_direction=true"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -361,6 +365,7 @@ REPRODUCE = [
     ("any_pose_a28", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A28, "seed=range(0,2)"]),
     ("any_pose_a29", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A29, "seed=range(0,2)"]),
     ("any_pose_a30", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A30, "seed=range(0,2)"]),
+    ("any_pose_a31", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A31, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

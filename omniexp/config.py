@@ -139,6 +139,7 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("env.task.min_target_distance", _ge(0), ">= 0 (metres)"),
     ("env.task.pose_margin", _ge(0), ">= 0 (metres)"),
     ("env.task.obstacle_curriculum_episodes", _int_ge(0), "an integer >= 0 (0: off)"),
+    ("state.path_resolution", _gt(0), "> 0 (metres)"),
     ("action.power", _gt(0), "> 0 (wheel speed = limit * sign(a) |a|^power; 1: the paper)"),
     ("reward.scale", _gt(0), "> 0"),
     ("reward.r1", lambda v: _is_num(v) and v <= 0, "<= 0 (a penalty)"),
@@ -274,6 +275,18 @@ def validate(cfg: DictConfig) -> None:
             "agent.batch_size",
             f"<= agent.buffer_size ({cfg.agent.buffer_size})",
             cfg.agent.batch_size,
+        )
+    her = cfg.agent.get("her") or {}
+    if (
+        cfg.state.get("path_direction", False)
+        and her.get("goals", 0) > 0
+        and not her.get("line_of_sight", False)
+    ):
+        raise _fail(
+            "agent.her.line_of_sight",
+            "true with state.path_direction=true and agent.her.goals > 0 (a relabelled target "
+            "out of sight would need a path distance field per copy)",
+            False,
         )
 
 

@@ -76,6 +76,8 @@ ADDED_KEYS: dict[str, Any] = {
     "trainer.candidate_actors": ("online",),
     "network.critic_layer_norm": False,
     "state.sense_walls": False,
+    "state.path_direction": False,
+    "state.path_resolution": 0.1,
 }
 
 

@@ -214,6 +214,18 @@ def test_validate_rejects_bad_values_in_one_line(override: str, key: str) -> Non
     assert "must be" in message or "unknown key" in message
 
 
+def test_path_direction_with_relabelling_needs_line_of_sight() -> None:
+    """Without it every relabelled target out of sight would build a path distance field."""
+    with pytest.raises(ConfigError, match=r"^agent\.her\.line_of_sight: must be true with"):
+        validate(composed("experiment=any_pose", "state.path_direction=true"))
+    with pytest.raises(ConfigError, match=r"^state\.path_resolution: must be > 0"):
+        validate(composed("experiment=any_pose", "state.path_resolution=0"))
+    validate(
+        composed("experiment=any_pose", "state.path_direction=true", "agent.her.line_of_sight=true")
+    )
+    validate(composed("experiment=any_pose", "state.path_direction=true", "agent.her.goals=0"))
+
+
 def test_validate_rejects_bad_td3_values() -> None:
     for override, key in [("agent.policy_delay=0", "agent.policy_delay")] + [
         (f"agent.{k}=-0.1", f"agent.{k}") for k in ("policy_noise", "noise_clip")

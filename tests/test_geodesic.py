@@ -11,7 +11,7 @@ from test_rewards_terminations import transition
 
 from omniexp.env.shaping import PoseProgress
 from omniexp.env.transition import Transition, TransitionBatch
-from omniexp.sim.geodesic import PathDistanceField, in_sight
+from omniexp.sim.geodesic import PATH_FIELDS, PathDistanceField, in_sight, path_field
 from omniexp.sim.world import World, WorldBatch
 
 ROBOT = 0.125
@@ -99,7 +99,8 @@ def test_path_progress_pays_the_way_round_and_equals_straight_in_sight() -> None
     assert straight(side) < 0 < path(side)
     # in sight of the target both are the same
     near = _transition(np.array([7.0, 6.0, 0.0]), np.array([7.05, 5.98, 0.0]), target, world)
-    assert path(near) == straight(near)
+    # (np.hypot against math.hypot: equal to the last bits only where their kernels are)
+    assert path(near) == pytest.approx(straight(near), rel=0, abs=1e-12)
     # the batched form is the scalar one, robot by robot
     other = World(obstacles=np.array([[4.0, 6.0, 0.8]]))
     ts = [side, near, _transition(side.prev_pose, side.pose, target, other)]
@@ -132,8 +133,10 @@ def test_without_crash_progress_a_crash_step_pays_no_position_progress() -> None
         _transition(np.array([3.8, 5.0, 0.0]), np.array([3.86, 5.0, 0.0]), target, world),
         collided=True,
     )
-    assert unpaid(hit) == 0.0 != paid(hit)  # orientation progress is 0 here (heading on target)
-    assert not unpaid._fields  # no distance was read at the crash pose
+    PATH_FIELDS.clear()
+    assert unpaid(hit) == 0.0  # orientation progress is 0 here (heading on target)
+    assert len(PATH_FIELDS) == 0  # no distance was read at the crash pose
+    assert paid(hit) != 0.0
     ok = _transition(np.array([2.0, 5.0, 0.0]), np.array([2.0, 5.06, 0.0]), target, world)
     assert unpaid(ok) == paid(ok)
     names = [n for n in Transition.__slots__ if n != "world"]
@@ -142,3 +145,38 @@ def test_without_crash_progress_a_crash_step_pays_no_position_progress() -> None
         worlds=WorldBatch([world, world]),
     )
     np.testing.assert_allclose(unpaid.batch(batch), [unpaid(hit), unpaid(ok)], rtol=1e-12)
+
+
+def test_the_direction_is_straight_in_sight_and_round_the_disc_behind_it() -> None:
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    goal = np.array([8.0, 5.0])
+    field = PathDistanceField(world, goal, 0.1)
+    seen = np.array([[7.0, 6.5], [8.0, 2.0]])
+    want = (goal - seen) / np.hypot(*(goal - seen).T)[:, None]
+    np.testing.assert_allclose(field.direction(seen), want, rtol=0, atol=1e-12)
+    # behind the disc: along the tangent to the grown disc on the short side, within the
+    # grid's few degrees (the grid's own slope is off by up to 11.5 deg: 16 directions)
+    for point in ([2.5, 5.3], [2.0, 5.1], [3.0, 4.5], [1.0, 6.0], [3.5, 5.02]):
+        p = np.array(point)
+        ux, uy = field.direction(p[None])[0]
+        assert math.hypot(ux, uy) == pytest.approx(1.0)
+        to_centre = np.array([5.0, 5.0]) - p
+        side = math.copysign(1.0, p[1] - 5.0)  # round the top above the axis
+        tangent = math.atan2(to_centre[1], to_centre[0]) + side * math.asin(
+            (1.0 + ROBOT) / math.hypot(*to_centre)
+        )
+        assert abs(math.degrees(math.atan2(uy, ux) - tangent)) < 7.0, point
+        # the length through the chosen node is the field's, to within the grid's error
+        length = field.route(p)[1]
+        assert abs(length - field(p[None])[0]) < 0.05
+    # at the goal itself there is no direction
+    np.testing.assert_array_equal(field.direction(goal[None]), [[0.0, 0.0]])
+
+
+def test_path_fields_are_shared_per_map_goal_and_resolution() -> None:
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    one = path_field(world, np.array([8.0, 5.0, 1.0]), 0.1)
+    assert path_field(World(obstacles=world.obstacles.copy()), np.array([8.0, 5.0]), 0.1) is one
+    assert path_field(world, np.array([8.0, 5.0]), 0.05) is not one
+    assert path_field(world, np.array([8.0, 5.5]), 0.1) is not one
+    assert PoseProgress(distance="path").field(world, np.array([8.0, 5.0, 0.0])) is one

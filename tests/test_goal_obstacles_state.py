@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env
 import omniexp  # noqa: F401  (registers the env id)
 from omniexp.env import OmniPoseEnv
 from omniexp.env.states import GoalObstaclesState
+from omniexp.sim.world import World
 
 OBSTACLES = [[5.0, 2.0, 0.5], [2.0, 8.0, 1.0]]
 
@@ -73,8 +74,39 @@ def test_env_checker_passes_without_warnings(normalize: bool) -> None:
     assert [str(w.message) for w in caught] == []
 
 
+def test_path_direction_points_round_the_obstacle_that_blocks_the_line() -> None:
+    state = GoalObstaclesState(path_direction=True)
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    box = state.bind(world)
+    assert state.names[-3:] == ("path_dx", "path_dy", "path_detour")
+    np.testing.assert_array_equal(box.low[-3:], [-1, -1, 0])
+    np.testing.assert_array_equal(box.high[-3:], [1, 1, 1])
+    target = (8.0, 5.0, 0.0)
+    # in sight: the straight direction in the robot frame (heading 90 deg: world +x is the
+    # robot's -y), no detour
+    obs = state.observe((8.0, 2.0, math.pi / 2), target)
+    np.testing.assert_allclose(obs[-3:], [1.0, 0.0, 0.0], atol=1e-6)
+    obs = state.observe((6.0, 5.0 + 1.5, math.pi / 2), target)
+    ux, uy = (np.array([2.0, -1.5]) / 2.5).tolist()
+    np.testing.assert_allclose(obs[-3:], [uy, -ux, 0.0], atol=1e-6)
+    # behind the disc, a little above its axis, heading 0: round the top (world +y is the
+    # robot's +y), with a detour of a few decimetres
+    dx, dy, detour = state.observe((2.5, 5.3, 0.0), target)[-3:]
+    assert dy > 0.2 and math.hypot(dx, dy) == pytest.approx(1.0, abs=1e-6)  # straight: -0.05
+    assert 0.1 < detour < 0.6
+    # a pose overlapping the obstacle (the episode ends there): straight, no field needed
+    np.testing.assert_allclose(
+        state.observe((4.5, 5.0, 0.0), target)[-3:], [1.0, 0.0, 0.0], atol=1e-6
+    )
+
+
 @pytest.mark.parametrize(
-    "kwargs,key", [({"n_obstacles": 0}, "n_obstacles"), ({"sensing_range": 0.0}, "sensing_range")]
+    "kwargs,key",
+    [
+        ({"n_obstacles": 0}, "n_obstacles"),
+        ({"sensing_range": 0.0}, "sensing_range"),
+        ({"path_direction": True, "path_resolution": 0.0}, "path_resolution"),
+    ],
 )
 def test_bad_options_are_rejected(kwargs: dict, key: str) -> None:
     with pytest.raises(ValueError, match=f"state.{key}"):

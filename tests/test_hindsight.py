@@ -15,7 +15,7 @@ from test_trainer import compose_tiny, run_killed_and_resumed, run_tiny
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.build import ConfigError, make_env, make_trainer
 from omniexp.env.tasks import Task
-from omniexp.sim.geodesic import in_sight
+from omniexp.sim.geodesic import PATH_FIELDS, in_sight
 from omniexp.train.hindsight import Hindsight
 
 ANY_POSE = [
@@ -135,7 +135,7 @@ def test_line_of_sight_keeps_the_copies_whose_target_every_pose_sees() -> None:
     for sight in (False, True):
         her.load_state_dict(recorded)
         her.line_of_sight = sight
-        env.rewards["progress"]._fields.clear()
+        PATH_FIELDS.clear()
         buffers[sight] = ReplayBuffer(1000, env.observation_space.shape[0], 3, discounts=True)
         assert her.relabel(buffers[sight], np.random.default_rng(0)) == len(buffers[sight])
     every, sighted = buffers[False], buffers[True]
@@ -143,7 +143,7 @@ def test_line_of_sight_keeps_the_copies_whose_target_every_pose_sees() -> None:
     rows = [2 * t + g for t, g in kept]
     np.testing.assert_array_equal(sighted.obs[: len(rows)], every.obs[rows])
     np.testing.assert_array_equal(sighted.rewards[: len(rows)], every.rewards[rows])
-    assert not env.rewards["progress"]._fields  # no field for a relabelled target was built
+    assert len(PATH_FIELDS) == 0  # no field for a relabelled target was built
     for t, g in kept:
         window = path[t : min(t + 3, steps) + 1, :2]
         goal = path[later[t][g] + 1, :2]
@@ -221,10 +221,10 @@ def test_crash_in_sight_keeps_the_copies_of_the_steps_before_a_collision(
     assert not her._sighted(env.path, t, goals).any()
     her.crash_in_sight = True
     assert her._sighted(env.path, t, goals).all()
-    env.rewards["progress"]._fields.clear()
+    PATH_FIELDS.clear()
     buffer = ReplayBuffer(1000, env.observation_space.shape[0], 3, discounts=True)
     her.relabel(buffer, np.random.default_rng(0))
-    assert len(buffer) > 0 and not env.rewards["progress"]._fields  # no field was built
+    assert len(buffer) > 0 and len(PATH_FIELDS) == 0  # no field was built
 
 
 def test_a_run_with_path_distance_and_line_of_sight_resumes_bit_for_bit(

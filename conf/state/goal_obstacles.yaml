@@ -11,3 +11,5 @@ fine_orientation_scale_deg: 0.0  # deg; > 0 adds tanh(dtheta / scale)
 n_obstacles: 2
 sensing_range: 2.0
 sense_walls: false               # + the nearest map edge (dx, dy, near) within range
+path_direction: false            # + the shortest path's body-frame direction and detour
+path_resolution: 0.1             # m; its grid spacing behind obstacles

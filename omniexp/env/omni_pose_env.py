@@ -84,7 +84,9 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     |                   | (``n_obstacles``): the body-frame vector to   | +-sensing_range; 0..1 |
     |                   | its surface (<= range) [m], a proximity       |                       |
     |                   | (+ with ``sense_walls`` the same for the      |                       |
-    |                   | nearest map edge)                             |                       |
+    |                   | nearest map edge; + with ``path_direction``   | +-1; 0..1             |
+    |                   | the body-frame direction of the shortest path |                       |
+    |                   | to the target and tanh(detour / 1 m))         |                       |
 
     ## Action space
 

@@ -8,13 +8,12 @@ made, reaching the pose (within a tolerance) pays a bonus and ends the episode t
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 
 import numpy as np
 
 from omniexp.env.rewards import RewardTerm
 from omniexp.env.transition import Transition, TransitionBatch
-from omniexp.sim.geodesic import PathDistanceField, in_sight
+from omniexp.sim.geodesic import PathDistanceField, in_sight, path_field
 from omniexp.sim.world import World
 
 
@@ -36,8 +35,6 @@ class PoseProgress(RewardTerm):
     """
 
     DISTANCES = ("euclidean", "path")
-    #: Path distance fields kept (robots' episodes at once, plus evaluation episodes).
-    CACHE = 64
 
     def __init__(
         self,
@@ -60,20 +57,10 @@ class PoseProgress(RewardTerm):
         self.k_d, self.k_theta = float(k_d), float(k_theta)
         self.distance, self.resolution = distance, float(resolution)
         self.crash_progress = bool(crash_progress)
-        self._fields: OrderedDict[bytes, PathDistanceField] = OrderedDict()
 
     def field(self, world: World, target: np.ndarray) -> PathDistanceField:
-        """The path distance field to ``target``'s position on ``world`` (cached)."""
-        key = world.obstacles.tobytes() + np.asarray(target[:2], dtype=float).tobytes()
-        field = self._fields.get(key)
-        if field is None:
-            field = PathDistanceField(world, target[:2], self.resolution)
-            self._fields[key] = field
-            if len(self._fields) > self.CACHE:
-                self._fields.popitem(last=False)
-        else:
-            self._fields.move_to_end(key)
-        return field
+        """The path distance field to ``target``'s position on ``world`` (shared cache)."""
+        return path_field(world, target, self.resolution)
 
     def path_progress(self, world: World | None, points: np.ndarray, target: np.ndarray) -> float:
         """d_prev - d [m] for the path distance from points (2, 2) (before, after) to
@@ -121,12 +108,6 @@ class PoseProgress(RewardTerm):
             position = np.where(crashed, 0.0, position)
         prev_error = np.abs(t.prev_orientation_error)
         return self.k_d * position + self.k_theta * (prev_error - np.abs(t.orientation_error))
-
-    def __getstate__(self) -> dict[str, object]:
-        """Pickled and deep-copied without the cached fields (they are rebuilt on use)."""
-        state = dict(self.__dict__)
-        state["_fields"] = OrderedDict()
-        return state
 
 
 class PoseReachedBonus(RewardTerm):

@@ -22,10 +22,13 @@ import numpy as np
 from gymnasium import spaces
 
 from omniexp.sim.angles import wrap, wrap_angle
+from omniexp.sim.geodesic import in_sight, path_field
 from omniexp.sim.world import World, WorldBatch
 
 #: Positions are observed clipped to the map grown by this margin [m].
 POSITION_MARGIN = 1.0
+#: The path's detour (path distance - straight distance) is observed as tanh(detour / this) [m].
+DETOUR_SCALE = 1.0
 
 
 class StateDefinition:
@@ -367,6 +370,14 @@ class GoalObstaclesState(GoalRelativeState):
     robot disc's clearance to it; (0, 0, 0) beyond ``sensing_range``). The goal-relative
     entries give the robot's (x, y) but not its heading, so without them the direction of a
     wall in the robot frame, where the wheel speeds act, is not observed.
+
+    ``path_direction``: three more entries from a planner, the robot-frame unit vector
+    (path_dx, path_dy) along which the shortest collision-free path to the target's position
+    leaves the robot, and its detour tanh((path - straight) / :data:`DETOUR_SCALE`) in
+    [0, 1] (:func:`~omniexp.sim.geodesic.path_field`, grid spacing ``path_resolution`` [m]).
+    Where the target is in sight, and where the robot's disc overlaps an obstacle or the
+    map's edge (the episode ends there), they are the straight direction and 0, which need
+    no field. This senses the whole layout, not only the nearest obstacles.
     """
 
     def __init__(
@@ -377,13 +388,19 @@ class GoalObstaclesState(GoalRelativeState):
         fine_position_scale: float = 0.0,
         fine_orientation_scale_deg: float = 0.0,
         sense_walls: bool = False,
+        path_direction: bool = False,
+        path_resolution: float = 0.1,
     ) -> None:
         if n_obstacles < 1:
             raise ValueError(f"state.n_obstacles: must be >= 1, got {n_obstacles}")
         if not sensing_range > 0:
             raise ValueError(f"state.sensing_range: must be > 0, got {sensing_range}")
+        if not path_resolution > 0:
+            raise ValueError(f"state.path_resolution: must be > 0 [m], got {path_resolution}")
         self.n_obstacles, self.sensing_range = int(n_obstacles), float(sensing_range)
         self.sense_walls = bool(sense_walls)
+        self.path_direction, self.path_resolution = bool(path_direction), float(path_resolution)
+        self._world: World | None = None
         self._obstacles: list[tuple[float, float, float]] = []
         self._robot_radius = 0.0
         self._map = (0.0, 0.0)  # width, height [m]
@@ -393,9 +410,11 @@ class GoalObstaclesState(GoalRelativeState):
         names = tuple(
             f"obstacle{i}_{k}" for i in range(self.n_obstacles) for k in ("dx", "dy", "near")
         )
-        return names + (("wall_dx", "wall_dy", "wall_near") if self.sense_walls else ())
+        names += ("wall_dx", "wall_dy", "wall_near") if self.sense_walls else ()
+        return names + (("path_dx", "path_dy", "path_detour") if self.path_direction else ())
 
     def sense(self, world: World) -> None:
+        self._world = world
         self._obstacles = [(float(x), float(y), float(r)) for x, y, r in world.obstacles.tolist()]
         self._robot_radius = float(world.robot_radius)
         self._map = (float(world.width), float(world.height))
@@ -427,6 +446,28 @@ class GoalObstaclesState(GoalRelativeState):
                 key=lambda edge: edge[0],
             )
             out += _sensed(*wall, c, s, rng)
+        if self.path_direction:
+            if self._world is None:
+                raise ValueError("state.path_direction: the state has sensed no map (world)")
+            path = self._path(self._world, np.array([[x, y]]), np.array([target]))
+            ux, uy, detour = path[0].tolist()
+            out += [c * ux + s * uy, -s * ux + c * uy, detour]
+        return out
+
+    def _path(self, world: World, xy: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """World-frame (ux, uy, detour) of the path to each target (M, 3) from points (M, 2)
+        on one ``world``; (M, 3)."""
+        delta = target[:, :2] - xy
+        straight = np.hypot(delta[:, 0], delta[:, 1])
+        out = np.zeros((len(xy), 3))
+        out[:, :2] = np.where(
+            straight[:, None] > 0, delta / np.maximum(straight, 1e-300)[:, None], 0.0
+        )
+        free = world.contains(xy, world.robot_radius) & (world.obstacle_clearance(xy) >= 0.0)
+        for m in np.flatnonzero(free & ~in_sight(world, xy, target[:, :2])).tolist():
+            direction, length = path_field(world, target[m], self.path_resolution).route(xy[m])
+            out[m, :2] = direction
+            out[m, 2] = math.tanh(max(length - float(straight[m]), 0.0) / DETOUR_SCALE)
         return out
 
     def _raw_batch(
@@ -453,7 +494,26 @@ class GoalObstaclesState(GoalRelativeState):
         parts = [columns, flat, np.zeros((len(x), 3 * missing))]
         if self.sense_walls:
             parts.append(self._walls_batch(x, y, c[:, 0], s[:, 0], worlds))
+        if self.path_direction:
+            parts.append(self._path_batch(x, y, c[:, 0], s[:, 0], target, worlds))
         return np.concatenate(parts, axis=1)
+
+    def _path_batch(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        c: np.ndarray,
+        s: np.ndarray,
+        target: np.ndarray,
+        worlds: WorldBatch,
+    ) -> np.ndarray:
+        """(path_dx, path_dy, path_detour) of N robots, (N, 3), as :meth:`_raw`."""
+        xy = np.stack([x, y], axis=1)
+        path = np.concatenate(
+            [self._path(w, xy[i : i + 1], target[i : i + 1]) for i, w in enumerate(worlds.worlds)]
+        )
+        ux, uy = path[:, 0], path[:, 1]
+        return np.stack([c * ux + s * uy, -s * ux + c * uy, path[:, 2]], axis=1)
 
     def _walls_batch(
         self, x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray, worlds: WorldBatch
@@ -472,7 +532,9 @@ class GoalObstaclesState(GoalRelativeState):
         rng = self.sensing_range
         per_low, per_high = [-rng, -rng, 0.0], [rng, rng, 1.0]
         sensed = self.n_obstacles + int(self.sense_walls)
+        path = self.path_direction
+        path_low, path_high = ([-1.0, -1.0, 0.0], [1.0, 1.0, 1.0]) if path else ([], [])
         return (
-            np.concatenate([low, per_low * sensed]),
-            np.concatenate([high, per_high * sensed]),
+            np.concatenate([low, per_low * sensed, path_low]),
+            np.concatenate([high, per_high * sensed, path_high]),
         )

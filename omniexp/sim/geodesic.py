@@ -16,6 +16,7 @@ and continuous everywhere and still falls toward the goal.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 from scipy import ndimage
@@ -28,6 +29,8 @@ from omniexp.sim.world import World
 #: the 8 neighbours and the knight's moves, whose paths are at most ~2.7% longer than straight
 #: ones in any direction (8 neighbours alone: ~8%).
 _STEPS = ((0, 1), (1, 0), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
+#: How far [m] :meth:`PathDistanceField.direction` looks for the node its path leaves through.
+LOOKAHEAD = 1.5
 
 
 def in_sight(world: World, points: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -102,6 +105,7 @@ class PathDistanceField:
         dist[seen] = euclid[seen]
         grid = dist.reshape(ny, nx)
         reached = np.isfinite(grid)
+        self._reached = reached
         if not reached.all():
             if not reached.any():
                 return euclid.reshape(ny, nx)
@@ -120,12 +124,79 @@ class PathDistanceField:
             out[hidden] = self._interpolate(xy[hidden])
         return out
 
-    def _interpolate(self, xy: np.ndarray) -> np.ndarray:
+    def direction(self, xy: np.ndarray) -> np.ndarray:
+        """Unit vectors (N, 2) along which the shortest path leaves points (N, 2): straight to
+        the goal where it is in sight (at the goal itself (0, 0)); elsewhere toward the grid
+        node within :data:`LOOKAHEAD` in straight sight that minimises the distance to it plus
+        the node's path distance (any-angle, not the grid's 16 directions), or, where no node
+        is in sight (inside an obstacle), down the grid's interpolated slope."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        delta = self.goal - xy
+        norm = np.hypot(delta[:, 0], delta[:, 1])
+        out = np.where(norm[:, None] > 0, delta / np.maximum(norm, 1e-300)[:, None], 0.0)
+        for m in np.flatnonzero(~self.visible(xy)).tolist():
+            out[m] = self.route(xy[m])[0]
+        return out
+
+    def via(self, point: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """The grid node (2,) [m] within :data:`LOOKAHEAD` of ``point`` (2,) and in straight
+        sight of it through which the path to the goal is shortest, and that path's length
+        [m]; ``None`` if no reached node is in sight."""
+        h, (ny, nx) = self.h, self.grid.shape
+        span = int(LOOKAHEAD / h) + 1
+        i0, j0 = math.floor(point[1] / h + 0.5), math.floor(point[0] / h + 0.5)
+        rows = slice(max(0, i0 - span), min(ny, i0 + span + 1))
+        cols = slice(max(0, j0 - span), min(nx, j0 + span + 1))
+        gx, gy = np.meshgrid(self._xs[cols], self._ys[rows])
+        nodes = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        reached = self._reached[rows, cols].ravel()
+        gap = np.hypot(nodes[:, 0] - point[0], nodes[:, 1] - point[1])
+        near = reached & (gap <= LOOKAHEAD) & (gap > 0)
+        if not near.any():
+            return None
+        nodes, gap = nodes[near], gap[near]
+        cost = gap + self.grid[rows, cols].ravel()[near]
+        starts = np.broadcast_to(point, nodes.shape)
+        clear = self.world.segment_clearance(starts, nodes) >= 0.0
+        if not clear.any():
+            return None
+        best = int(np.flatnonzero(clear)[np.argmin(cost[clear])])
+        return nodes[best], float(cost[best])
+
+    def route(self, point: np.ndarray) -> tuple[np.ndarray, float]:
+        """The unit direction (2,) in which the shortest path leaves a point (2,) [m] out of
+        the goal's sight, and the path's length [m]: through :meth:`via`'s node, or where
+        none is in sight (inside an obstacle) down the grid's slope, at its interpolated
+        length."""
+        found = self.via(point)
+        if found is not None:
+            step, length = found[0] - point, found[1]
+        else:
+            step, length = -self._gradient(point[None])[0], float(self._interpolate(point[None])[0])
+        size = math.hypot(float(step[0]), float(step[1]))
+        if size == 0:
+            step = self.goal - point
+            size = math.hypot(float(step[0]), float(step[1]))
+        return (step / size if size > 0 else np.zeros(2)), length
+
+    def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Grid cell (row i, column j) of points (M, 2) and their fractions (ty, tx) in it."""
         ny, nx = self.grid.shape
         fx = np.clip(xy[:, 0] / self.h, 0.0, nx - 1.000001)
         fy = np.clip(xy[:, 1] / self.h, 0.0, ny - 1.000001)
         i, j = fy.astype(int), fx.astype(int)
-        ty, tx = fy - i, fx - j
+        return i, j, fy - i, fx - j
+
+    def _gradient(self, xy: np.ndarray) -> np.ndarray:
+        """Gradient (M, 2) [m/m] of the bilinear interpolation at points (M, 2)."""
+        i, j, ty, tx = self._cells(xy)
+        g = self.grid
+        ddx = (g[i, j + 1] - g[i, j]) * (1 - ty) + (g[i + 1, j + 1] - g[i + 1, j]) * ty
+        ddy = (g[i + 1, j] - g[i, j]) * (1 - tx) + (g[i + 1, j + 1] - g[i, j + 1]) * tx
+        return np.stack([ddx, ddy], axis=1) / self.h
+
+    def _interpolate(self, xy: np.ndarray) -> np.ndarray:
+        i, j, ty, tx = self._cells(xy)
         g = self.grid
         return (
             g[i, j] * (1 - ty) * (1 - tx)
@@ -133,3 +204,42 @@ class PathDistanceField:
             + g[i + 1, j] * ty * (1 - tx)
             + g[i + 1, j + 1] * ty * tx
         )
+
+
+class FieldCache:
+    """The last ``size`` :class:`PathDistanceField` built, by map, goal (x, y) and grid
+    spacing, so that reward terms and states asking for the same one share it."""
+
+    def __init__(self, size: int = 64) -> None:
+        self.size = int(size)
+        self._fields: OrderedDict[tuple[object, ...], PathDistanceField] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._fields)
+
+    def clear(self) -> None:
+        self._fields.clear()
+
+    def get(self, world: World, goal: np.ndarray, resolution: float) -> PathDistanceField:
+        """The field to ``goal``'s (x, y) [m] on ``world``, built on first use."""
+        x, y = (float(v) for v in np.asarray(goal, dtype=float)[:2])
+        key: tuple[object, ...] = (world.width, world.height, world.robot_radius)
+        key += (world.obstacles.tobytes(), x, y, float(resolution))
+        field = self._fields.get(key)
+        if field is None:
+            field = PathDistanceField(world, np.array([x, y]), resolution)
+            self._fields[key] = field
+            if len(self._fields) > self.size:
+                self._fields.popitem(last=False)
+        else:
+            self._fields.move_to_end(key)
+        return field
+
+
+#: The fields of this process: the robots' current episodes, plus evaluation episodes.
+PATH_FIELDS = FieldCache(64)
+
+
+def path_field(world: World, goal: np.ndarray, resolution: float) -> PathDistanceField:
+    """``PATH_FIELDS.get``: the shared field to ``goal``'s (x, y) [m] on ``world``."""
+    return PATH_FIELDS.get(world, goal, resolution)

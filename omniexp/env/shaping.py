@@ -64,15 +64,17 @@ class PoseProgress(RewardTerm):
 
     def path_progress(self, world: World | None, points: np.ndarray, target: np.ndarray) -> float:
         """d_prev - d [m] for the path distance from points (2, 2) (before, after) to
-        ``target``: the straight distances where both see it, without building a field."""
+        ``target``: the straight distances where both see it, without building a field (each
+        point's sight is tested once)."""
         if world is None:
             raise ValueError(
                 "reward.terms.progress.distance=path: the transition carries no map (world)"
             )
-        if in_sight(world, points, target).all():
+        seen = in_sight(world, points, target)
+        if seen.all():
             d_prev, d = np.hypot(points[:, 0] - target[0], points[:, 1] - target[1])
         else:
-            d_prev, d = self.field(world, target)(points)
+            d_prev, d = self.field(world, target).distances(points, seen)
         return float(d_prev - d)
 
     def _position_progress(self, t: Transition) -> float:

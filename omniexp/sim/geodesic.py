@@ -117,12 +117,15 @@ class PathDistanceField:
         """Path distances [m] at points (N, 2): Euclidean where the goal is in sight, the
         grid's bilinear interpolation elsewhere; (N,)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return self.distances(xy, self.visible(xy))
+
+    def distances(self, xy: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` at points (N, 2) whose sight of the goal, (N,) bool, is known."""
         euclid = np.hypot(xy[:, 0] - self.goal[0], xy[:, 1] - self.goal[1])
-        out = euclid.copy()
-        hidden = ~self.visible(xy)
+        hidden = ~np.asarray(seen, dtype=bool)
         if hidden.any():
-            out[hidden] = self._interpolate(xy[hidden])
-        return out
+            euclid[hidden] = self._interpolate(xy[hidden])
+        return euclid
 
     def direction(self, xy: np.ndarray) -> np.ndarray:
         """Unit vectors (N, 2) along which the shortest path leaves points (N, 2): straight to

@@ -104,6 +104,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A27", "a27_batch_256"),
         ("ANY_POSE_A28", "a28_sense_walls"),
         ("ANY_POSE_A29", "a29_path_distance"),
+        ("ANY_POSE_A30", "a30_crash_progress"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

@@ -259,6 +259,9 @@ ANY_POSE_A30 = [*ANY_POSE_A29, "reward.terms.progress.crash_progress=false"]
 #: collision-free path to the target leaves the robot and its detour (a27's stalls face
 #: obstacles whose way round the two nearest-obstacle readings do not show)
 ANY_POSE_A31 = [*ANY_POSE_A30, "state.path_direction=true"]
+#: a30 whose path keeps 0.1 m from obstacles and the map's edge (a30's collisions skim
+#: obstacles along the zero-clearance path; passages under 0.45 m count as closed)
+ANY_POSE_A32 = [*ANY_POSE_A30, "reward.terms.progress.clearance=0.1"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -366,6 +369,7 @@ REPRODUCE = [
     ("any_pose_a29", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A29, "seed=range(0,2)"]),
     ("any_pose_a30", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A30, "seed=range(0,2)"]),
     ("any_pose_a31", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A31, "seed=range(0,2)"]),
+    ("any_pose_a32", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A32, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

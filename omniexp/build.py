@@ -287,6 +287,7 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
     crash = (
         sight and progress.get("distance") == "path" and not progress.get("crash_progress", True)
     )
+    clearance = float(progress.get("clearance", 0.0)) if progress.get("distance") == "path" else 0.0
     steps, gamma = n_step(cfg), float(cfg.agent.gamma)
     train_env: OmniPoseEnv | OmniPoseVectorEnv = env
     try:
@@ -300,6 +301,7 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
                 gamma=gamma,
                 line_of_sight=sight,
                 crash_in_sight=crash,
+                sight_clearance=clearance,
             )
         ]
         if num_envs != 1:  # N robots, each with its own episode recorder
@@ -314,6 +316,7 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
                     gamma=gamma,
                     line_of_sight=sight,
                     crash_in_sight=crash,
+                    sight_clearance=clearance,
                 )
                 for r in vec.robots
             ]

@@ -78,6 +78,11 @@ ADDED_KEYS: dict[str, Any] = {
     "state.sense_walls": False,
     "state.path_direction": False,
     "state.path_resolution": 0.1,
+    "agent.her.line_of_sight": False,
+    "reward.terms.progress.distance": "euclidean",
+    "reward.terms.progress.resolution": 0.1,
+    "reward.terms.progress.crash_progress": True,
+    "reward.terms.progress.clearance": 0.0,
 }
 
 

@@ -11,7 +11,13 @@ from test_rewards_terminations import transition
 
 from omniexp.env.shaping import PoseProgress
 from omniexp.env.transition import Transition, TransitionBatch
-from omniexp.sim.geodesic import PATH_FIELDS, PathDistanceField, in_sight, path_field
+from omniexp.sim.geodesic import (
+    PATH_FIELDS,
+    PathDistanceField,
+    in_sight,
+    path_field,
+    sight_margin,
+)
 from omniexp.sim.world import World, WorldBatch
 
 ROBOT = 0.125
@@ -180,3 +186,39 @@ def test_path_fields_are_shared_per_map_goal_and_resolution() -> None:
     assert path_field(world, np.array([8.0, 5.0]), 0.05) is not one
     assert path_field(world, np.array([8.0, 5.5]), 0.1) is not one
     assert PoseProgress(distance="path").field(world, np.array([8.0, 5.0, 0.0])) is one
+
+
+def test_a_clearance_closes_passages_narrower_than_the_robot_and_two_margins() -> None:
+    """Two discs 0.35 m apart: open for the robot (0.25 m), closed with 0.1 m kept each side."""
+    world = World(obstacles=np.array([[5.0, 3.825, 1.0], [5.0, 6.175, 1.0]]))
+    goal, start = np.array([8.0, 5.0]), np.array([[2.0, 5.0]])
+    through = float(PathDistanceField(world, goal, 0.05)(start)[0])
+    assert through == pytest.approx(6.0)  # in sight through the gap
+    kept = PathDistanceField(world, goal, 0.05, clearance=0.1)
+    assert kept.margin == 0.1
+    assert float(kept(start)[0]) > 7.0
+    assert not in_sight(world, start, goal, 0.1)[0] and in_sight(world, start, goal)[0]
+
+
+def test_within_the_clearance_the_distance_rises_toward_the_obstacle() -> None:
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    goal = np.array([5.0, 9.0])  # above the disc: the points below see it past its side
+    field = PathDistanceField(world, goal, 0.05, clearance=0.2)
+    edge = 5.0 + 1.0 + ROBOT  # x where the robot's disc touches the obstacle at y = 5
+    gaps = np.array([0.3, 0.15, 0.1, 0.05, 0.01])
+    points = np.stack([edge + gaps, np.full_like(gaps, 5.0)], axis=1)
+    excess = field(points) - np.hypot(*(goal - points).T)
+    assert excess[0] == pytest.approx(0.0, abs=1e-12)  # outside the margin: straight
+    assert (np.diff(excess) > 0).all()  # closer to the obstacle, a longer way
+
+
+def test_the_margin_shrinks_to_the_goals_own_clearance() -> None:
+    world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
+    near = np.array([[5.0 + 1.0 + ROBOT + 0.04, 5.0], [5.0, 9.0], [0.2, 5.0]])
+    np.testing.assert_allclose(sight_margin(world, near, 0.1), [0.04, 0.1, 0.2 - ROBOT])
+    np.testing.assert_array_equal(sight_margin(world, near, 0.0), [0.0, 0.0, 0.0])
+    field = PathDistanceField(world, near[0], 0.1, clearance=0.1)
+    assert field.margin == pytest.approx(0.04)
+    assert np.isfinite(field.grid).all() and field.grid.max() < 20.0
+    with pytest.raises(ValueError, match=r"^reward\.terms\.progress\.clearance: must be >= 0"):
+        PoseProgress(distance="path", clearance=-0.1)

@@ -55,6 +55,7 @@ def _episode(env: Any, seed: int, steps: int) -> tuple[list, Hindsight]:
         ["reward.terms.progress.distance=euclidean"],
         ["reward.terms.progress.distance=path"],
         ["reward.terms.progress.distance=path", "reward.terms.progress.crash_progress=false"],
+        ["reward.terms.progress.distance=path", "reward.terms.progress.clearance=0.1"],
     ],
 )
 def test_relabelling_with_the_episode_target_reproduces_the_env_transitions(
@@ -225,6 +226,35 @@ def test_crash_in_sight_keeps_the_copies_of_the_steps_before_a_collision(
     buffer = ReplayBuffer(1000, env.observation_space.shape[0], 3, discounts=True)
     her.relabel(buffer, np.random.default_rng(0))
     assert len(buffer) > 0 and len(PATH_FIELDS) == 0  # no field was built
+
+
+def test_line_of_sight_keeps_the_progress_clearance(tmp_path: Path) -> None:
+    """With a clearance the path distance is straight only where the segment keeps it, so
+    HER's sight keeps it too (the trainer passes it): a target seen past an obstacle closer
+    than the margin is out of sight."""
+    overrides = [
+        *ANY_POSE,
+        "agent.her.goals=2",
+        "agent.her.line_of_sight=true",
+        "reward.terms.progress.distance=path",
+        "reward.terms.progress.clearance=0.1",
+    ]
+    assert make_trainer(compose_tiny(*overrides), tmp_path).hindsight.sight_clearance == 0.1
+    env = make_env(compose_tiny(*overrides))
+    task = Task(
+        start=np.array([3.0, 6.2, 0.0]),
+        target=np.array([8.0, 8.0, 0.0]),
+        obstacles=np.array([[5.0, 5.0, 1.0]]),
+        layout_seed=0,
+    )
+    env.reset(options={"task": task})
+    her = Hindsight(env, 1, line_of_sight=True)
+    # poses along y = 6.2, past the disc's top 0.075 m clear of it
+    path = np.array([[3.0, 6.2, 0.0], [4.0, 6.2, 0.0], [6.0, 6.2, 0.0], [7.0, 6.2, 0.0]])
+    goal = np.array([1])  # relabelled with path[2] = (6, 6.2), seen past the top
+    assert her._sighted(path, 0, goal).all()
+    her.sight_clearance = 0.1
+    assert not her._sighted(path, 0, goal).any()
 
 
 def test_a_run_with_path_distance_and_line_of_sight_resumes_bit_for_bit(

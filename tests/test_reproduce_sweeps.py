@@ -73,6 +73,7 @@ ADDED_OFF = {
     "reward.terms.progress.crash_progress": True,
     "state.path_direction": False,
     "state.path_resolution": 0.1,
+    "reward.terms.progress.clearance": 0.0,
 }
 #: Keys that change what a run prints, logs or saves, not what it learns (resume is exact
 #: from any checkpoint step: tests/test_trainer.py).

@@ -32,6 +32,7 @@ terms:
     distance: euclidean  # euclidean | path (around the obstacles; omniexp/sim/geodesic.py)
     resolution: 0.1      # [m] grid spacing of the path distance behind obstacles
     crash_progress: true # the step ending in a collision / off the map pays its progress
+    clearance: 0.0       # [m] margin the path keeps from obstacles and the edge (path)
   log_progress:
     _target_: omniexp.env.shaping.LogPoseProgress
     k_logd: ${reward.k_logd}

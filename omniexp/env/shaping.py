@@ -13,7 +13,7 @@ import numpy as np
 
 from omniexp.env.rewards import RewardTerm
 from omniexp.env.transition import Transition, TransitionBatch
-from omniexp.sim.geodesic import PathDistanceField, in_sight, path_field
+from omniexp.sim.geodesic import PathDistanceField, in_sight, path_field, sight_margin
 from omniexp.sim.world import World
 
 
@@ -32,6 +32,11 @@ class PoseProgress(RewardTerm):
     position progress (true, as the straight distance always does). False: it pays none, so
     the path distance is never read at a pose inside an obstacle or beyond the map (a
     relabelled copy of that step needs no distance field, ``agent.her.line_of_sight``).
+
+    ``clearance`` [m]: the margin the path keeps from obstacles and the map's edge (0: it
+    grazes them). Where the robot is closer than that the path distance rises toward the
+    obstacle, so progress no longer pays most for skimming it; passages narrower than the
+    robot plus twice the margin count as closed.
     """
 
     DISTANCES = ("euclidean", "path")
@@ -43,6 +48,7 @@ class PoseProgress(RewardTerm):
         distance: str = "euclidean",
         resolution: float = 0.1,
         crash_progress: bool = True,
+        clearance: float = 0.0,
     ) -> None:
         for key, value in (("k_d", k_d), ("k_theta", k_theta)):
             if not value >= 0:
@@ -54,13 +60,16 @@ class PoseProgress(RewardTerm):
             )
         if not resolution > 0:
             raise ValueError(f"reward.terms.progress.resolution: must be > 0 [m], got {resolution}")
+        if not clearance >= 0:
+            raise ValueError(f"reward.terms.progress.clearance: must be >= 0 [m], got {clearance}")
+        self.clearance = float(clearance)
         self.k_d, self.k_theta = float(k_d), float(k_theta)
         self.distance, self.resolution = distance, float(resolution)
         self.crash_progress = bool(crash_progress)
 
     def field(self, world: World, target: np.ndarray) -> PathDistanceField:
         """The path distance field to ``target``'s position on ``world`` (shared cache)."""
-        return path_field(world, target, self.resolution)
+        return path_field(world, target, self.resolution, self.clearance)
 
     def path_progress(self, world: World | None, points: np.ndarray, target: np.ndarray) -> float:
         """d_prev - d [m] for the path distance from points (2, 2) (before, after) to
@@ -70,7 +79,7 @@ class PoseProgress(RewardTerm):
             raise ValueError(
                 "reward.terms.progress.distance=path: the transition carries no map (world)"
             )
-        seen = in_sight(world, points, target)
+        seen = in_sight(world, points, target, sight_margin(world, target, self.clearance))
         if seen.all():
             d_prev, d = np.hypot(points[:, 0] - target[0], points[:, 1] - target[1])
         else:

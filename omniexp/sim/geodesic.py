@@ -33,13 +33,31 @@ _STEPS = ((0, 1), (1, 0), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 LOOKAHEAD = 1.5
 
 
-def in_sight(world: World, points: np.ndarray, goal: np.ndarray) -> np.ndarray:
+def in_sight(
+    world: World, points: np.ndarray, goal: np.ndarray, margin: float | np.ndarray = 0.0
+) -> np.ndarray:
     """Whether the robot's disc can move straight from each of points (M, 2) [m] to ``goal``
-    (2,) (or goals (M, 2)) without touching an obstacle, the points inside the map; (M,).
-    There the path distance is the Euclidean one."""
+    (2,) (or goals (M, 2)) keeping ``margin`` [m] (scalar or (M,)) from every obstacle, the
+    points at least ``margin`` inside the map; (M,). There the path distance is the
+    Euclidean one."""
     goal = np.broadcast_to(np.asarray(goal, dtype=float)[..., :2], points.shape)
-    clear = world.segment_clearance(points, goal) >= 0.0
-    return clear & world.contains(points, world.robot_radius)
+    clear = world.segment_clearance(points, goal) >= margin
+    return clear & world.contains(points, world.robot_radius + np.asarray(margin))
+
+
+def sight_margin(world: World, goal: np.ndarray, clearance: float) -> np.ndarray:
+    """The margin [m] a path to ``goal`` (x, y) (or goals (M, 2)) keeps from obstacles and the
+    map's edge: ``clearance``, less where the goal itself is closer to one (a path cannot
+    keep more than its end does); float array of shape goal's minus its last axis."""
+    goal = np.asarray(goal, dtype=float)[..., :2]
+    if clearance <= 0:
+        return np.zeros(goal.shape[:-1])
+    x, y, r = goal[..., 0], goal[..., 1], world.robot_radius
+    wall = np.minimum(
+        np.minimum(x - r, world.width - x - r), np.minimum(y - r, world.height - y - r)
+    )
+    own = np.minimum(world.obstacle_clearance(goal), wall)
+    return np.clip(own, 0.0, clearance)
 
 
 class PathDistanceField:
@@ -49,13 +67,21 @@ class PathDistanceField:
         world: map size, obstacles and robot radius.
         goal: (x, y) [m] of the goal; its own clearance is not checked.
         resolution: grid spacing [m] behind obstacles (> 0).
+        clearance: margin [m] (>= 0) the path keeps from obstacles and the map's edge
+            (:func:`sight_margin`: less if the goal is closer). Points within it of an
+            obstacle count as behind it, where the field rises toward the obstacle.
     """
 
-    def __init__(self, world: World, goal: np.ndarray, resolution: float = 0.05) -> None:
+    def __init__(
+        self, world: World, goal: np.ndarray, resolution: float = 0.05, clearance: float = 0.0
+    ) -> None:
         if not resolution > 0:
             raise ValueError(f"reward.terms.progress.resolution: must be > 0 [m], got {resolution}")
+        if not clearance >= 0:
+            raise ValueError(f"reward.terms.progress.clearance: must be >= 0 [m], got {clearance}")
         self.world = world
         self.goal = np.asarray(goal, dtype=float)[:2].copy()
+        self.margin = float(sight_margin(world, self.goal, clearance))
         self.h = float(resolution)
         nx = math.ceil(world.width / self.h) + 1
         ny = math.ceil(world.height / self.h) + 1
@@ -64,14 +90,14 @@ class PathDistanceField:
         self.grid = self._solve(nx, ny)  # (ny, nx) [m]
 
     def _free(self, points: np.ndarray) -> np.ndarray:
-        """Whether robot centres at points (M, 2) touch no obstacle and cross no wall."""
+        """Whether robot discs at points (M, 2) keep the margin from obstacles and walls."""
         w = self.world
-        inside = w.contains(points, w.robot_radius)
-        return inside & (w.obstacle_clearance(points) >= 0.0)
+        inside = w.contains(points, w.robot_radius + self.margin)
+        return inside & (w.obstacle_clearance(points) >= self.margin)
 
     def visible(self, points: np.ndarray) -> np.ndarray:
-        """Whether the straight segment from points (M, 2) to the goal is free; (M,)."""
-        return in_sight(self.world, points, self.goal)
+        """Whether the straight segment from points (M, 2) to the goal keeps the margin; (M,)."""
+        return in_sight(self.world, points, self.goal, self.margin)
 
     def _solve(self, nx: int, ny: int) -> np.ndarray:
         gx, gy = np.meshgrid(self._xs, self._ys)
@@ -160,7 +186,7 @@ class PathDistanceField:
         nodes, gap = nodes[near], gap[near]
         cost = gap + self.grid[rows, cols].ravel()[near]
         starts = np.broadcast_to(point, nodes.shape)
-        clear = self.world.segment_clearance(starts, nodes) >= 0.0
+        clear = self.world.segment_clearance(starts, nodes) >= self.margin
         if not clear.any():
             return None
         best = int(np.flatnonzero(clear)[np.argmin(cost[clear])])
@@ -223,14 +249,16 @@ class FieldCache:
     def clear(self) -> None:
         self._fields.clear()
 
-    def get(self, world: World, goal: np.ndarray, resolution: float) -> PathDistanceField:
+    def get(
+        self, world: World, goal: np.ndarray, resolution: float, clearance: float = 0.0
+    ) -> PathDistanceField:
         """The field to ``goal``'s (x, y) [m] on ``world``, built on first use."""
         x, y = (float(v) for v in np.asarray(goal, dtype=float)[:2])
         key: tuple[object, ...] = (world.width, world.height, world.robot_radius)
-        key += (world.obstacles.tobytes(), x, y, float(resolution))
+        key += (world.obstacles.tobytes(), x, y, float(resolution), float(clearance))
         field = self._fields.get(key)
         if field is None:
-            field = PathDistanceField(world, np.array([x, y]), resolution)
+            field = PathDistanceField(world, np.array([x, y]), resolution, clearance)
             self._fields[key] = field
             if len(self._fields) > self.size:
                 self._fields.popitem(last=False)
@@ -243,6 +271,8 @@ class FieldCache:
 PATH_FIELDS = FieldCache(64)
 
 
-def path_field(world: World, goal: np.ndarray, resolution: float) -> PathDistanceField:
+def path_field(
+    world: World, goal: np.ndarray, resolution: float, clearance: float = 0.0
+) -> PathDistanceField:
     """``PATH_FIELDS.get``: the shared field to ``goal``'s (x, y) [m] on ``world``."""
-    return PATH_FIELDS.get(world, goal, resolution)
+    return PATH_FIELDS.get(world, goal, resolution, clearance)

@@ -24,7 +24,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.states import GoalRelativeState
 from omniexp.env.transition import Transition
 from omniexp.sim.angles import wrap
-from omniexp.sim.geodesic import in_sight
+from omniexp.sim.geodesic import in_sight, sight_margin
 
 STRATEGIES = ("future", "final")
 
@@ -52,6 +52,9 @@ class Hindsight:
             off the map is not tested (the path distance progress with
             ``crash_progress=false`` reads no distance there); otherwise it sees nothing, and
             every copy whose return reads it is dropped.
+        sight_clearance: the margin [m] sight keeps from obstacles
+            (``reward.terms.progress.clearance``, :func:`~omniexp.sim.geodesic.sight_margin`
+            per relabelled target), so that in sight is where that path distance is straight.
     """
 
     def __init__(
@@ -64,6 +67,7 @@ class Hindsight:
         gamma: float = 1.0,
         line_of_sight: bool = False,
         crash_in_sight: bool = False,
+        sight_clearance: float = 0.0,
     ) -> None:
         if goals < 0:
             raise ValueError(f"agent.her.goals: must be >= 0 (0 = off), got {goals}")
@@ -81,6 +85,7 @@ class Hindsight:
         self.track_path = bool(track_path)
         self.line_of_sight = bool(line_of_sight)
         self.crash_in_sight = bool(crash_in_sight)
+        self.sight_clearance = float(sight_clearance)
         self.poses: list[np.ndarray] = []  # track_path: the pose after each step
         self.actions: list[np.ndarray] = []
         self.flags: list[tuple[bool, bool]] = []  # (collided, out_of_map) per step
@@ -163,7 +168,9 @@ class Hindsight:
         goals = path[later + 1, :2]  # (G, 2)
         points = np.repeat(window[None], len(goals), axis=0).reshape(-1, 2)
         targets = np.repeat(goals, len(window), axis=0)
-        seen = in_sight(self.env.world, points, targets).reshape(len(goals), len(window))
+        world = self.env.world
+        margin = sight_margin(world, targets, self.sight_clearance)
+        seen = in_sight(world, points, targets, margin).reshape(len(goals), len(window))
         return np.asarray(seen.all(axis=1))
 
     def _step_outcome(self, path: np.ndarray, t: int, goal: np.ndarray) -> tuple[float, bool]:

@@ -215,10 +215,14 @@ def test_within_the_clearance_the_distance_rises_toward_the_obstacle() -> None:
 def test_the_margin_shrinks_to_the_goals_own_clearance() -> None:
     world = World(obstacles=np.array([[5.0, 5.0, 1.0]]))
     near = np.array([[5.0 + 1.0 + ROBOT + 0.04, 5.0], [5.0, 9.0], [0.2, 5.0]])
-    np.testing.assert_allclose(sight_margin(world, near, 0.1), [0.04, 0.1, 0.2 - ROBOT])
+    np.testing.assert_allclose(
+        sight_margin(world, near, 0.1), [0.04, 0.1, 0.2 - ROBOT], rtol=0, atol=1e-8
+    )
     np.testing.assert_array_equal(sight_margin(world, near, 0.0), [0.0, 0.0, 0.0])
     field = PathDistanceField(world, near[0], 0.1, clearance=0.1)
     assert field.margin == pytest.approx(0.04)
+    # the goal is seen from where its own margin allows: straight there
+    assert field.visible(np.array([[8.0, 5.0], [7.0, 4.0]])).all()
     assert np.isfinite(field.grid).all() and field.grid.max() < 20.0
     with pytest.raises(ValueError, match=r"^reward\.terms\.progress\.clearance: must be >= 0"):
         PoseProgress(distance="path", clearance=-0.1)

@@ -57,7 +57,9 @@ def sight_margin(world: World, goal: np.ndarray, clearance: float) -> np.ndarray
         np.minimum(x - r, world.width - x - r), np.minimum(y - r, world.height - y - r)
     )
     own = np.minimum(world.obstacle_clearance(goal), wall)
-    return np.clip(own, 0.0, clearance)
+    # a hair below the goal's own gap, so that a segment ending there, whose clearance is
+    # that gap computed another way, is not out of sight by rounding
+    return np.clip(own - 1e-9, 0.0, clearance)
 
 
 class PathDistanceField:

@@ -14,6 +14,7 @@ from test_trainer import compose_tiny, run_killed_and_resumed, run_tiny
 
 from omniexp.agents.replay import ReplayBuffer
 from omniexp.build import ConfigError, make_env, make_trainer
+from omniexp.env import OmniPoseEnv
 from omniexp.env.tasks import Task
 from omniexp.sim.geodesic import PATH_FIELDS, in_sight
 from omniexp.train.hindsight import Hindsight
@@ -185,6 +186,22 @@ def test_a_run_with_relabelling_resumes_bit_for_bit(
     assert json.dumps(plain, sort_keys=True) != json.dumps(want, sort_keys=True)
 
 
+def _on_one_disc(
+    overrides: list[str], start: tuple[float, float], target: tuple[float, float]
+) -> OmniPoseEnv:
+    """The env of ``overrides`` reset to one episode from ``start`` to ``target`` (x, y [m],
+    heading 0) round a disc of radius 1 m at (5, 5)."""
+    env = make_env(compose_tiny(*overrides))
+    task = Task(
+        start=np.array([*start, 0.0]),
+        target=np.array([*target, 0.0]),
+        obstacles=np.array([[5.0, 5.0, 1.0]]),
+        layout_seed=0,
+    )
+    env.reset(options={"task": task})
+    return env
+
+
 def test_crash_in_sight_keeps_the_copies_of_the_steps_before_a_collision(
     tmp_path: Path,
 ) -> None:
@@ -201,15 +218,8 @@ def test_crash_in_sight_keeps_the_copies_of_the_steps_before_a_collision(
     ]
     trainer = make_trainer(compose_tiny(*overrides), tmp_path)
     assert trainer.hindsight.crash_in_sight
-    env = make_env(compose_tiny(*overrides))
     # straight into an obstacle that blocks the way to the target
-    task = Task(
-        start=np.array([3.3, 5.0, 0.0]),
-        target=np.array([8.0, 5.0, 0.0]),
-        obstacles=np.array([[5.0, 5.0, 1.0]]),
-        layout_seed=0,
-    )
-    env.reset(options={"task": task})
+    env = _on_one_disc(overrides, (3.3, 5.0), (8.0, 5.0))
     her = Hindsight(env, 2, n_step=3, gamma=0.98, line_of_sight=True)
     info: dict[str, Any] = {"collision": False}
     while not info["collision"]:
@@ -240,14 +250,7 @@ def test_line_of_sight_keeps_the_progress_clearance(tmp_path: Path) -> None:
         "reward.terms.progress.clearance=0.1",
     ]
     assert make_trainer(compose_tiny(*overrides), tmp_path).hindsight.sight_clearance == 0.1
-    env = make_env(compose_tiny(*overrides))
-    task = Task(
-        start=np.array([3.0, 6.2, 0.0]),
-        target=np.array([8.0, 8.0, 0.0]),
-        obstacles=np.array([[5.0, 5.0, 1.0]]),
-        layout_seed=0,
-    )
-    env.reset(options={"task": task})
+    env = _on_one_disc(overrides, (3.0, 6.2), (8.0, 8.0))
     her = Hindsight(env, 1, line_of_sight=True)
     # poses along y = 6.2, past the disc's top 0.075 m clear of it
     path = np.array([[3.0, 6.2, 0.0], [4.0, 6.2, 0.0], [6.0, 6.2, 0.0], [7.0, 6.2, 0.0]])

@@ -106,6 +106,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A28", "a28_sense_walls"),
         ("ANY_POSE_A29", "a29_path_distance"),
         ("ANY_POSE_A30", "a30_crash_progress"),
+        ("ANY_POSE_A31", "a31_path_direction"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

@@ -262,6 +262,18 @@ ANY_POSE_A31 = [*ANY_POSE_A30, "state.path_direction=true"]
 #: a30 whose path keeps 0.1 m from obstacles and the map's edge (a30's collisions skim
 #: obstacles along the zero-clearance path; passages under 0.45 m count as closed)
 ANY_POSE_A32 = [*ANY_POSE_A30, "reward.terms.progress.clearance=0.1"]
+#: a27 learned by SAC (omniexp/agents/sac.py: a squashed Gaussian actor, entropy tuned toward
+#: -3 nats) instead of TD3, the rest a27's: its learning rates (1e-3 both; the temperature's
+#: is the actor's), gamma, tau, 3-step returns, HER, batch, buffer, nets, updates per step. It
+#: explores by sampling its policy (a27: Gaussian noise of std 0.5 decaying to 0.05), and
+#: ships the last Polyak-averaged actor as a27 does
+ANY_POSE_A33 = [
+    *ANY_POSE_A27,
+    "agent=sac",
+    "agent.critic_lr=1.0e-3",
+    "agent.noise.sigma0=0",
+    "agent.noise.sigma_min=0",
+]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -370,6 +382,7 @@ REPRODUCE = [
     ("any_pose_a30", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A30, "seed=range(0,2)"]),
     ("any_pose_a31", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A31, "seed=range(0,2)"]),
     ("any_pose_a32", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A32, "seed=range(0,2)"]),
+    ("any_pose_a33", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A33, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

@@ -166,6 +166,8 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("agent.caps_temporal", _ge(0), ">= 0 (0: off)"),
     ("agent.caps_spatial", _ge(0), ">= 0 (0: off)"),
     ("agent.caps_sigma", _ge(0), ">= 0"),
+    ("agent.ent_coef", _gt(0), "> 0 (SAC's temperature alpha)"),
+    ("agent.target_entropy", lambda v: v is None or _is_num(v), "null or a number (nats)"),
     ("agent.n_step", _int_ge(1), "an integer >= 1 (1: one-step targets)"),
     ("agent.her.goals", _int_ge(0), "an integer >= 0 (0: off)"),
     ("agent.her.strategy", *_HER_STRATEGY),
@@ -195,6 +197,9 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
 )
 
 _ABSENT = object()
+
+#: agents that explore by sampling their policy, not with ``agent.noise``
+STOCHASTIC_AGENTS = ("omniexp.agents.sac.SAC",)
 
 
 def _fail(key: str, allowed: str, value: Any) -> ConfigError:
@@ -276,6 +281,14 @@ def validate(cfg: DictConfig) -> None:
             f"<= agent.buffer_size ({cfg.agent.buffer_size})",
             cfg.agent.batch_size,
         )
+    if cfg.agent.get("_target_") in STOCHASTIC_AGENTS:
+        for key in ("sigma0", "sigma_min"):
+            if OmegaConf.select(cfg, f"agent.noise.{key}", default=0.0) != 0:
+                raise _fail(
+                    f"agent.noise.{key}",
+                    f"0 with {cfg.agent._target_} (it explores by sampling its policy)",
+                    _plain(cfg.agent.noise[key]),
+                )
     her = cfg.agent.get("her") or {}
     if (
         cfg.state.get("path_direction", False)

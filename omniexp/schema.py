@@ -235,6 +235,15 @@ class TD3Config(AgentConfig):
 
 
 @dataclass
+class SACConfig(AgentConfig):
+    """SAC's extra arguments (omniexp/agents/sac.py): the temperature and its tuning."""
+
+    ent_coef: float = 1.0  # alpha: its start value with auto_entropy, else fixed
+    auto_entropy: bool = True
+    target_entropy: float | None = None  # [nats]; null: -act_dim
+
+
+@dataclass
 class TrainerConfig:
     """The training loop: budgets and intervals in env steps, and run-control switches."""
 
@@ -303,6 +312,7 @@ SCHEMAS: tuple[tuple[str | None, str, type], ...] = (
     ("network", "base_network", NetworkConfig),
     ("agent", "base_ddpg", AgentConfig),
     ("agent", "base_td3", TD3Config),
+    ("agent", "base_sac", SACConfig),
     ("trainer", "base_trainer", TrainerConfig),
 )
 

@@ -28,7 +28,7 @@ from torch import nn
 
 from omniexp.agents.kernels import scalar
 from omniexp.agents.manual import FlatAdam, FlatParams, ManualStorage, MLPKernel
-from omniexp.agents.networks import Actor, Critic
+from omniexp.agents.networks import Actor, Critic, GaussianActor
 from omniexp.agents.replay import Batch
 
 BACKENDS = ("manual", "autograd")
@@ -104,7 +104,7 @@ def critic_nets(critic: nn.Module) -> list[Critic]:
     return [critic]
 
 
-def _min_q(qs: list[torch.Tensor]) -> torch.Tensor:
+def min_q(qs: list[torch.Tensor]) -> torch.Tensor:
     """The critics' Q values (B, 1) each, reduced to their elementwise min."""
     return qs[0] if len(qs) == 1 else torch.min(qs[0], qs[1])
 
@@ -135,6 +135,10 @@ class TD3:
         critic_layer_norm: a LayerNorm before each hidden activation of the critics
             (``network.critic_layer_norm``; not in populations).
     """
+
+    #: whether the trainer explores by sampling the policy (:meth:`sample_batch`, SAC)
+    #: instead of adding ``agent.noise`` to the greedy action
+    stochastic = False
 
     def __init__(
         self,
@@ -195,7 +199,9 @@ class TD3:
         # in critic updates
         self.target_update_interval = self.policy_delay * int(target_update_interval)
         self.grad_clip = grad_clip
-        self.actor = Actor(obs_dim, act_dim, actor_hidden, activation)
+        self.actor: Actor | GaussianActor = self._build_actor(
+            obs_dim, act_dim, actor_hidden, activation
+        )
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         # One critic is a plain Critic, two a TwinCritic: the state_dict keys of DDPG and TD3
         # checkpoints ("net.*", "q1.net.*") stay what they were.
@@ -215,6 +221,12 @@ class TD3:
         self.backend = backend
         if backend == "manual":
             self._init_manual()
+
+    def _build_actor(
+        self, obs_dim: int, act_dim: int, hidden: Sequence[int], activation: str
+    ) -> Actor | GaussianActor:
+        """The online actor (its target is a copy): TD3's deterministic :class:`Actor`."""
+        return Actor(obs_dim, act_dim, hidden, activation)
 
     def _init_manual(self, storage: ManualStorage | None = None) -> None:
         """Flatten every network and build the kernels of :mod:`omniexp.agents.manual`."""
@@ -325,6 +337,11 @@ class TD3:
         with torch.no_grad():
             return self.actor(x).numpy()
 
+    def sample_batch(self, obs: np.ndarray) -> np.ndarray:
+        """A stochastic agent's exploring actions (:attr:`stochastic`); TD3 and DDPG explore
+        with ``agent.noise`` on :meth:`act_batch` instead."""
+        raise NotImplementedError(f"{type(self).__name__} is not a stochastic policy")
+
     def _smoothed(self, mu: torch.Tensor) -> torch.Tensor:
         """The target action mu'(s') (B, act_dim) with clipped Gaussian noise (torch's RNG),
         or ``mu`` itself, drawing nothing, when ``policy_noise`` is 0."""
@@ -336,10 +353,15 @@ class TD3:
     def _q_target(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         next_obs = batch["next_obs"]
         next_action = self._smoothed(self.actor_target(next_obs))
-        next_q = _min_q([c(next_obs, next_action) for c in self._critic_targets])
+        return self._bootstrap(
+            batch, min_q([c(next_obs, next_action) for c in self._critic_targets])
+        )
+
+    def _bootstrap(self, batch: dict[str, torch.Tensor], next_value: torch.Tensor) -> torch.Tensor:
+        """``r + gamma (1 - terminated) next_value`` (B, 1) from the value of s' (B, 1)."""
         if "n_step" in batch:  # each transition's own gamma^k (1 - terminated)
-            return batch["rewards"] + batch["discount"] * next_q
-        return batch["rewards"] + self.gamma * (1.0 - batch["terminated"]) * next_q
+            return batch["rewards"] + batch["discount"] * next_value
+        return batch["rewards"] + self.gamma * (1.0 - batch["terminated"]) * next_value
 
     def _tensors(self, batch: Batch) -> dict[str, torch.Tensor]:
         terminated = batch.terminated[:, None]
@@ -374,7 +396,7 @@ class TD3:
         x = self._buffers(next_obs.shape[0]).xt
         mu = self._smoothed(self._k_actor_target.forward(next_obs))
         torch.cat((next_obs, mu), 1, out=x)
-        next_q = _min_q([k.forward(x) for k in self._k_critic_targets])
+        next_q = min_q([k.forward(x) for k in self._k_critic_targets])
         return torch.mul(batch["discount"], next_q).add_(batch["rewards"])
 
     def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor, name: str) -> None:

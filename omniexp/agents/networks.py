@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -134,3 +135,41 @@ def _plain_layers(actor: torch.nn.Module) -> list[Callable[[torch.Tensor], torch
     if nn.modules.module._global_forward_hooks or nn.modules.module._global_forward_pre_hooks:
         return None
     return [m.forward for m in actor.net]
+
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # the clamp of SB3's and CleanRL's SAC
+
+
+class GaussianActor(nn.Module):
+    """Squashed Gaussian policy (SAC): state (B, obs_dim) -> the mean and log std (B, act_dim)
+    of u, action a = tanh(u) in [-1, 1]. ``forward`` is the greedy action tanh(mean), so the
+    evaluation code drives it as it drives :class:`Actor`."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int] = (256, 256),
+        activation: str = "relu",
+    ) -> None:
+        super().__init__()
+        self.act_dim = int(act_dim)
+        self.net = mlp(obs_dim, hidden, 2 * act_dim, activation, "identity", key="network.actor")
+
+    def distribution(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and std of u, each (B, act_dim); log std clamped to [-20, 2]."""
+        mean, log_std = self.net(obs).split(self.act_dim, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.distribution(obs)[0])
+
+    def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action (B, act_dim) drawn with torch's RNG and its log density
+        (B, 1) under the squashed Gaussian: log N(u; mean, std) - sum log(1 - tanh(u)^2),
+        the Jacobian term in the overflow-free form 2 (log 2 - u - softplus(-2 u))."""
+        mean, std = self.distribution(obs)
+        u = mean + std * torch.randn_like(mean)
+        log_prob = torch.distributions.Normal(mean, std).log_prob(u)
+        log_prob = log_prob - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))
+        return torch.tanh(u), log_prob.sum(-1, keepdim=True)

@@ -376,10 +376,12 @@ class Trainer:
     def select_action(self) -> np.ndarray:
         """The exploring actions (N, act_dim) float32: uniform before ``learning_starts``,
         then greedy (one forward pass on the (N, obs_dim) batch) + each robot's noise,
-        clipped to [-1, 1]."""
+        clipped to [-1, 1]; a stochastic agent's (SAC) own samples instead."""
         shape = (self.num_envs, self.act_dim)
         if self.step < self.s.learning_starts:
             return self.rng.uniform(-1.0, 1.0, size=shape).astype(np.float32)
+        if self.agent.stochastic:
+            return self.agent.sample_batch(self.obs).astype(np.float32, copy=False)
         action = self.agent.act_batch(self.obs) + self.noise.sample_batch(self.rng, shape[0])
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 

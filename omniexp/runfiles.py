@@ -83,6 +83,8 @@ ADDED_KEYS: dict[str, Any] = {
     "reward.terms.progress.resolution": 0.1,
     "reward.terms.progress.crash_progress": True,
     "reward.terms.progress.clearance": 0.0,
+    "env.task.distance_curriculum_episodes": 0,
+    "env.task.curriculum_start_distance": 2.0,
 }
 
 

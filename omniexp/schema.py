@@ -49,6 +49,8 @@ class TaskConfig:
     min_target_distance: float = 1.0
     pose_margin: float = 0.2
     obstacle_curriculum_episodes: int = 0  # > 0: random layouts grow from 0 to all obstacles
+    distance_curriculum_episodes: int = 0  # > 0: start-target distance bound grows to the map's
+    curriculum_start_distance: float = 2.0  # the bound [m] at the first training episode
 
 
 @dataclass

@@ -62,6 +62,8 @@ ADDED_OFF = {
     "agent.caps_sigma": 0.05,
     "trainer.overwrite": False,
     "env.task.obstacle_curriculum_episodes": 0,
+    "env.task.distance_curriculum_episodes": 0,
+    "env.task.curriculum_start_distance": 2.0,
     "trainer.candidate_actors": ("online",),
     "env.num_envs": 1,
     "network.critic_layer_norm": False,

@@ -85,13 +85,21 @@ def test_a_fixed_task_draws_nothing_new() -> None:
         ("env.task.min_target_distance=100", r"env\.task\.min_target_distance: must be in \[0, "),
         ("env.task.layout=sometimes", r"env\.task\.layout: must be one of fixed, random"),
         ("env.task.pose_margin=4.0", r"env\.task\.start: no free pose"),
+        (
+            "env.task.distance_curriculum_episodes=-1",
+            r"env\.task\.distance_curriculum_episodes: must be >= 0",
+        ),
+        (
+            "env.task.distance_curriculum_episodes=5 env.task.curriculum_start_distance=1.0",
+            r"env\.task\.curriculum_start_distance: must be > env\.task\.min_target_distance",
+        ),
     ],
 )
 def test_impossible_task_settings_are_one_line_config_errors(
     override: str, match: str, tmp_path: Path
 ) -> None:
     with pytest.raises(ConfigError, match=match) as info:
-        make_trainer(compose_tiny(*RANDOM, override), tmp_path)
+        make_trainer(compose_tiny(*RANDOM, *override.split()), tmp_path)
     assert "\n" not in str(info.value)
 
 
@@ -130,3 +138,37 @@ def test_the_obstacle_curriculum_grows_training_layouts_and_resumes() -> None:
     # evaluation episodes always have every obstacle
     tasks = episode_set(env.task_distribution, env.configured_task, 1, 5, "validation")
     assert all(len(t.obstacles) == 4 for t in tasks)
+
+
+@pytest.mark.parametrize("parts", [RANDOM, ["env.task.start=random"]], ids=["random", "to_fixed"])
+def test_the_distance_curriculum_bounds_training_tasks_only(parts: list[str]) -> None:
+    cfg = compose_tiny(*parts, "env.task.distance_curriculum_episodes=20")
+    env = make_env(cfg)
+    dist = env.task_distribution
+    diagonal = math.hypot(10, 10)
+    bounds = [dist.curriculum_max_distance(k) for k in range(22)]
+    assert bounds[0] == 2.0 and bounds[10] == pytest.approx(2.0 + (diagonal - 2.0) / 2)
+    assert bounds[20] is None and bounds[21] is None  # no bound from episode 20 on
+    env.reset(seed=3)
+    apart = [math.dist(env.start[:2], env.target[:2])]
+    for _ in range(19):
+        env.reset()
+        apart.append(math.dist(env.start[:2], env.target[:2]))
+    assert all(1.0 <= d <= b for d, b in zip(apart, bounds, strict=False))
+    # the same draws without the curriculum go farther than its first bounds
+    free = make_env(compose_tiny(*parts))
+    free.reset(seed=3)
+    far = [math.dist(free.start[:2], free.target[:2])]
+    for _ in range(4):
+        free.reset()
+        far.append(math.dist(free.start[:2], free.target[:2]))
+    assert max(far) > 2.5 and max(apart[:5]) <= 2.0 + 4 * (diagonal - 2.0) / 20
+    # evaluation episodes are never bounded, and resumed envs continue the schedule
+    tasks = episode_set(dist, env.configured_task, 1, 20, "validation")
+    assert max(math.dist(t.start[:2], t.target[:2]) for t in tasks) > 2.5
+    state = env.get_state()
+    again = make_env(cfg)
+    again.reset(seed=99)
+    again.set_state(state)
+    env.reset(), again.reset()
+    np.testing.assert_array_equal(env.target, again.target)

@@ -31,3 +31,5 @@ task:                          # each episode's layout, start, target (omniexp/e
   min_target_distance: 1.0     # m between a random start or target and the other
   pose_margin: 0.2             # m a random pose keeps from walls and obstacles
   obstacle_curriculum_episodes: 0   # > 0: random layouts grow from 0 to all obstacles over N episodes
+  distance_curriculum_episodes: 0   # > 0: start and target at most a bound apart, growing over N episodes
+  curriculum_start_distance: 2.0    # m: that bound at the first training episode (to the diagonal at N)

@@ -303,7 +303,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = self.state_def.bind(self.world)
         self.action_space = self.action_def.space(self.kinematics)
 
-        self._train_tasks = 0  # training tasks drawn so far (the obstacle curriculum)
+        self._train_tasks = 0  # training tasks drawn so far (the curricula)
         self._pose: Pose = (float(self.start[0]), float(self.start[1]), float(self.start[2]))
         self._pose_array = np.array(self._pose)
         self._steps = 0
@@ -384,6 +384,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
                 "train",
                 random_start=exploring,
                 obstacle_count=self.task_distribution.curriculum_count(self._train_tasks),
+                max_distance=self.task_distribution.curriculum_max_distance(self._train_tasks),
             )
             self._train_tasks += 1
         self._apply_task(task if task is not None else self._configured)

@@ -6,7 +6,8 @@ paper's start, target and ``layout_seed``) or ``random``:
 | part     | ``random`` draws                                                            |
 |----------|-----------------------------------------------------------------------------|
 | start    | a uniform pose whose disc keeps ``pose_margin`` [m] from walls and obstacles |
-| target   | the same, and at least ``min_target_distance`` [m] from the start            |
+| target   | the same, and at least ``min_target_distance`` [m] from the start (under the |
+|          | distance curriculum, in training, at most its bound)                        |
 | layout   | a new layout seed from the split's range; obstacles as in the paper         |
 |          | (count, diameters, no overlap) with no free space reserved: start and       |
 |          | target are then drawn free on it                                            |
@@ -25,6 +26,7 @@ episode the paper reports, run separately.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -99,6 +101,11 @@ class TaskDistribution:
         obstacle_curriculum_episodes: > 0: training episode k of a random-layout task has
             round(obstacle_count * min(1, k / this)) obstacles (from none up to all);
             evaluation episodes always have all. 0: off.
+        distance_curriculum_episodes: > 0: in training episode k of a task with a random
+            start or target, the two are at most :meth:`curriculum_max_distance` apart, from
+            ``curriculum_start_distance`` [m] growing linearly to the map's diagonal (no
+            bound) over this many episodes; evaluation episodes are never bounded. 0: off.
+        curriculum_start_distance: [m] the bound at episode 0 (> ``min_target_distance``).
     """
 
     start: str = "fixed"
@@ -112,6 +119,8 @@ class TaskDistribution:
     min_target_distance: float = 1.0
     pose_margin: float = 0.2
     obstacle_curriculum_episodes: int = 0
+    distance_curriculum_episodes: int = 0
+    curriculum_start_distance: float = 2.0
 
     def __post_init__(self) -> None:
         for part in ("start", "target", "layout"):
@@ -122,6 +131,18 @@ class TaskDistribution:
             raise TaskError(
                 "env.task.obstacle_curriculum_episodes: must be >= 0 (0: off), got "
                 f"{self.obstacle_curriculum_episodes}"
+            )
+        if not self.distance_curriculum_episodes >= 0:
+            raise TaskError(
+                "env.task.distance_curriculum_episodes: must be >= 0 (0: off), got "
+                f"{self.distance_curriculum_episodes}"
+            )
+        if self.distance_curriculum_episodes > 0 and not (
+            self.curriculum_start_distance > self.min_target_distance
+        ):
+            raise TaskError(
+                "env.task.curriculum_start_distance: must be > env.task.min_target_distance "
+                f"({self.min_target_distance} m), got {self.curriculum_start_distance}"
             )
         if not self.pose_margin >= 0:
             raise TaskError(f"env.task.pose_margin: must be >= 0 (metres), got {self.pose_margin}")
@@ -141,6 +162,18 @@ class TaskDistribution:
         if n <= 0 or self.layout != "random":
             return None
         return round(self.obstacle_count * min(1.0, episode / n))
+
+    def curriculum_max_distance(self, episode: int) -> float | None:
+        """The most [m] start and target of training episode ``episode`` (0-based) may be
+        apart under the distance curriculum; ``None`` without one, or once it reaches the
+        map's diagonal."""
+        n = self.distance_curriculum_episodes
+        if n <= 0 or not (self.start == "random" or self.target == "random"):
+            return None
+        if episode >= n:
+            return None
+        low, diagonal = self.curriculum_start_distance, math.hypot(self.width, self.height)
+        return low + (diagonal - low) * episode / n
 
     @property
     def randomizes(self) -> bool:
@@ -171,11 +204,14 @@ class TaskDistribution:
         random_start: bool = False,
         layout_seed: int | None = None,
         obstacle_count: int | None = None,
+        max_distance: float | None = None,
     ) -> Task:
         """One task drawn from ``rng``; ``fixed`` supplies the parts that are ``fixed``.
         ``random_start`` forces a random start (evaluation episodes, exploring starts);
         ``layout_seed`` takes that layout of the random-layout generator;
-        ``obstacle_count`` overrides how many obstacles a random layout has (curriculum).
+        ``obstacle_count`` overrides how many obstacles a random layout has (curriculum);
+        ``max_distance`` [m] bounds how far a random target (or a random start, to a fixed
+        target) is from the other pose (curriculum).
 
         Raises:
             TaskError: no free start or target was found on the layout.
@@ -194,14 +230,14 @@ class TaskDistribution:
         if self.start == "random" or random_start:
             start = self._free_pose(world, rng, "start", None, seed)
         if self.target == "random":
-            target = self._free_pose(world, rng, "target", start, seed)
+            target = self._free_pose(world, rng, "target", start, seed, max_distance)
         elif self.start == "random" or random_start:
             for _ in range(MAX_TRIES):  # a start far enough from the fixed target
-                if math.dist(start[:2], target[:2]) >= self.min_target_distance:
+                if self._apart(start, target, max_distance):
                     break
                 start = self._free_pose(world, rng, "start", None, seed)
             else:
-                raise self._not_found("start", seed)
+                raise self._not_found("start", seed, max_distance)
         return Task(start=start, target=target, obstacles=obstacles, layout_seed=seed)
 
     def _free_pose(
@@ -211,23 +247,35 @@ class TaskDistribution:
         part: str,
         away_from: np.ndarray | None,
         layout_seed: int,
+        max_distance: float | None = None,
     ) -> np.ndarray:
         for _ in range(MAX_TRIES):
             pose = random_free_pose(world, rng, self.pose_margin)
             if pose is None:
                 break
-            far = away_from is None or (
-                math.dist(pose[:2], away_from[:2]) >= self.min_target_distance
-            )
-            if far:
+            if away_from is None or self._apart(pose, away_from, max_distance):
                 return np.array(pose)
-        raise self._not_found(part, layout_seed)
+        raise self._not_found(part, layout_seed, max_distance)
 
-    def _not_found(self, part: str, layout_seed: int) -> TaskError:
+    def _apart(
+        self,
+        a: Sequence[float] | np.ndarray,
+        b: Sequence[float] | np.ndarray,
+        max_distance: float | None,
+    ) -> bool:
+        """Whether poses ``a`` and ``b`` are at least ``min_target_distance`` and at most
+        ``max_distance`` (None: any) apart."""
+        d = math.dist(a[:2], b[:2])
+        return d >= self.min_target_distance and (max_distance is None or d <= max_distance)
+
+    def _not_found(
+        self, part: str, layout_seed: int, max_distance: float | None = None
+    ) -> TaskError:
+        within = "" if max_distance is None else f" and within {max_distance:.3f} m"
         return TaskError(
             f"env.task.{part}: no free pose {self.pose_margin} m from walls and obstacles "
-            f"and {self.min_target_distance} m from the other pose on layout {layout_seed}; "
-            "lower env.task.pose_margin or env.task.min_target_distance"
+            f"and {self.min_target_distance} m{within} from the other pose on layout "
+            f"{layout_seed}; lower env.task.pose_margin or env.task.min_target_distance"
         )
 
 

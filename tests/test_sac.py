@@ -17,6 +17,7 @@ from omniexp.agents.replay import Batch
 from omniexp.agents.sac import SAC
 from omniexp.build import ConfigError, make_agent
 from omniexp.config import validate
+from omniexp.population.launcher import population_key
 
 OBS, ACT = 4, 3
 
@@ -138,6 +139,8 @@ def test_config_composes_sac_and_refuses_what_it_does_not_use() -> None:
         validate(compose_tiny("agent=sac", "agent.ent_coef=0"))
     with pytest.raises(ConfigError, match=r"^agent\.backend: SAC runs on plain torch"):
         make_agent(compose_tiny("agent=sac", "agent.backend=manual"), OBS, ACT)
+    # the population launcher runs SAC jobs one by one (no stacked SAC learner)
+    assert population_key(cfg) is None
 
 
 def test_a_sac_run_on_two_robots_resumes_bit_for_bit(

@@ -57,9 +57,14 @@ def test_squashed_gaussian_log_density_is_the_change_of_variables() -> None:
     assert torch.equal(greedy, actor(obs)) and not torch.equal(greedy, action)
 
 
-def test_target_is_the_soft_min_of_the_target_critics_and_stops_at_termination() -> None:
+@pytest.mark.parametrize("n_step", [False, True], ids=["one_step", "n_step"])
+def test_target_is_the_soft_min_of_the_target_critics_and_stops_at_termination(
+    n_step: bool,
+) -> None:
     agent = _agent(ent_coef=0.3, gamma=0.9)
     batch = _batch()
+    if n_step:  # each transition's own gamma^k: 0.9, 0.81, 0.729
+        batch = Batch(**{**batch.__dict__, "discount": np.float32([0.9, 0.81, 0.729])})
     torch.manual_seed(5)
     y = agent.target(batch)
     torch.manual_seed(5)
@@ -68,9 +73,10 @@ def test_target_is_the_soft_min_of_the_target_critics_and_stops_at_termination()
         action, log_prob = agent.actor.sample(next_obs)
         q1, q2 = agent.critic_target.both(next_obs, action)
         soft = torch.min(q1, q2) - 0.3 * log_prob
+    gamma = torch.from_numpy(batch.discount[:, None]) if n_step else 0.9
     want = (
         torch.from_numpy(batch.rewards[:, None])
-        + 0.9 * (1 - torch.from_numpy(batch.terminated[:, None])) * soft
+        + gamma * (1 - torch.from_numpy(batch.terminated[:, None])) * soft
     )
     torch.testing.assert_close(y, want, atol=1e-6, rtol=1e-6)
     assert float(y[0, 0]) == pytest.approx(float(batch.rewards[0]))  # terminated: no bootstrap

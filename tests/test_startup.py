@@ -23,7 +23,7 @@ BAD = [
     ("network.activation=gelu", "network.activation: must be one of tanh,"),  # validate()
     ("+agent.foo=1", "agent.foo: unknown key; allowed:"),  # validate(): a '+' key
     ("env.dt=abc", "env.dt: Value 'abc' of type 'str' could not be converted"),  # schema type
-    ("agent=nope", "agent: unknown option 'nope'; allowed: ddpg, td3"),  # unknown option
+    ("agent=nope", "agent: unknown option 'nope'; allowed: ddpg, sac, td3"),  # unknown option
     ("env.dt=[", "cannot parse override 'env.dt=['"),  # the override parser
 ]
 

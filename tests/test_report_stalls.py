@@ -60,6 +60,24 @@ def test_cli_lists_a_tiny_runs_stalls_with_its_critic(
     assert lines[-1].startswith(f"{len(rows)} stalls in 1 runs")
 
 
+def test_training_stalls_count_the_episodes_the_step_limit_ended_away(
+    tmp_path: Path, capsys
+) -> None:
+    run = tmp_path / "run"
+    run_tiny(run, *ANY_POSE, "trainer.total_steps=600", "trainer.eval_interval=0")
+    parts = stalls.training_stalls(run, 2)
+    assert [(p.start, p.end) for p in parts] == [(0, 300), (300, 600)]
+    total = sum(p.episodes for p in parts)
+    assert total >= 600 // 120 and sum(p.steps for p in parts) <= 600
+    stalled = sum(p.stalled for p in parts)
+    assert 0 < stalled <= total  # a barely trained policy stalls
+    assert all(p.stalled_steps == 120 * p.stalled for p in parts)  # each ran to the limit
+    assert stalls.main([str(run), "--training", "--parts", "2"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith(f"| {run}")]
+    assert len(rows) == 2 and rows[0].split("|")[2].strip() == "0-300"
+    assert stalls.main([str(run), "--training", "--parts", "0"]) == 2
+
+
 def test_a_folder_without_a_run_is_a_one_line_error(tmp_path: Path, capsys) -> None:
     assert stalls.main([str(tmp_path)]) == 2
     err = capsys.readouterr().err

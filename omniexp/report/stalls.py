@@ -19,11 +19,18 @@ and, per stall, the table gives:
 
 ``--draw DIR`` saves per stall the critic's value of the greedy action over a 4 m square
 around the stall (the heading held at the stall's), with the obstacles and the path.
+
+``--training`` reads the run's TensorBoard events instead (``train/length``,
+``train/final_position_error``) and gives, per ``--parts`` equal stretches of the run's
+env steps, the share of its training episodes that stalled (the step limit ended them
+farther than ``trainer.goal_position_tol`` from the target) and the share of the robot-steps
+they took: how much of the data a stalled robot fills the buffer with.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -209,6 +216,65 @@ def run_stalls(
     return [stall for stall, _, _ in found]
 
 
+@dataclass(frozen=True)
+class TrainingStalls:
+    """One stretch [``start``, ``end``) of env steps of a run's training episodes."""
+
+    start: int
+    end: int
+    episodes: int
+    stalled: int
+    steps: float  # robot-steps of the stretch's episodes
+    stalled_steps: float
+
+
+def training_stalls(run_dir: Path, parts: int = 4) -> list[TrainingStalls]:
+    """The stalled training episodes of ``run_dir`` per ``parts`` stretches of its budget,
+    from ``tb/`` (every event kept, not TensorBoard's sample)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    if not (run_dir / "resolved_config.yaml").is_file():
+        raise ReportError(f"{run_dir}: no resolved_config.yaml")
+    cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
+    events = EventAccumulator(str(run_dir / "tb"), size_guidance={"scalars": 0})
+    events.Reload()
+    tags = set(events.Tags().get("scalars", []))
+    if not {"train/length", "train/final_position_error"} <= tags:
+        raise ReportError(f"{run_dir / 'tb'}: no train/length events")
+    steps = np.array([e.step for e in events.Scalars("train/length")])
+    length = np.array([e.value for e in events.Scalars("train/length")])
+    error = np.array([e.value for e in events.Scalars("train/final_position_error")])
+    stalled = (length >= int(cfg.env.max_episode_steps)) & (
+        error > float(cfg.trainer.get("goal_position_tol", 0.02))
+    )
+    edges = np.linspace(0, int(cfg.trainer.total_steps), parts + 1).round().astype(int)
+    out = []
+    for start, end in itertools.pairwise(edges):
+        m = (steps > start) & (steps <= end)  # an episode counts where it ended
+        out.append(
+            TrainingStalls(
+                int(start),
+                int(end),
+                int(m.sum()),
+                int((m & stalled).sum()),
+                float(length[m].sum()),
+                float(length[m & stalled].sum()),
+            )
+        )
+    return out
+
+
+def _print_training(rows: list[tuple[Path, TrainingStalls]]) -> None:
+    print("| run | env steps | episodes | stalled | share of episodes | share of robot-steps |")
+    print("|---|---|---:|---:|---:|---:|")
+    for d, r in rows:
+        share = r.stalled / r.episodes if r.episodes else float("nan")
+        steps = r.stalled_steps / r.steps if r.steps else float("nan")
+        print(
+            f"| {d} | {r.start}-{r.end} | {r.episodes} | {r.stalled} | {share:.1%} | {steps:.1%} |"
+        )
+
+
 def _cell(value: float | None, digits: int = 2) -> str:
     return "–" if value is None else f"{value:.{digits}f}"
 
@@ -222,13 +288,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=None, help="episodes (the test set's)")
     parser.add_argument("--seed", type=int, default=None, help="draw seed (the test set's)")
     parser.add_argument("--draw", type=Path, default=None, help="value map PNGs here")
+    parser.add_argument(
+        "--training", action="store_true", help="stalled training episodes (from tb/)"
+    )
+    parser.add_argument("--parts", type=int, default=4, help="stretches of the budget (4)")
     args = parser.parse_args(argv)
     try:
         if args.episodes is not None and args.episodes < 1:
             raise ReportError(f"--episodes: must be >= 1, got {args.episodes}")
+        if args.parts < 1:
+            raise ReportError(f"--parts: must be >= 1, got {args.parts}")
         run_dirs = [d for root in expand_paths(args.paths) for d in find_run_dirs(root)]
         if not run_dirs:
             raise ReportError(f"{' '.join(args.paths)}: no run folders")
+        if args.training:
+            _print_training([(d, r) for d in run_dirs for r in training_stalls(d, args.parts)])
+            return 0
         rows = [
             (d, s)
             for d in run_dirs

@@ -1,0 +1,8 @@
+- experiment=any_pose
+- reward.terms.progress.distance=path
+- agent.her.line_of_sight=true
+- reward.terms.progress.crash_progress=false
+- reward.terms.progress.clearance=0.1
+- seed=0
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -274,6 +274,10 @@ ANY_POSE_A33 = [
     "agent.noise.sigma0=0",
     "agent.noise.sigma_min=0",
 ]
+#: a27 whose HER keeps only the copies with the target in straight sight (a29-a32's filter,
+#: alone, with a27's Euclidean progress): does the filter bring a29-a32's blocked-line
+#: collisions? (it halves the buffer's transitions with the target behind an obstacle)
+ANY_POSE_A34 = [*ANY_POSE_A27, "agent.her.line_of_sight=true"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -383,6 +387,7 @@ REPRODUCE = [
     ("any_pose_a31", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A31, "seed=range(0,2)"]),
     ("any_pose_a32", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A32, "seed=range(0,2)"]),
     ("any_pose_a33", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A33, "seed=range(0,2)"]),
+    ("any_pose_a34", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A34, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

@@ -278,6 +278,11 @@ ANY_POSE_A33 = [
 #: alone, with a27's Euclidean progress): does the filter bring a29-a32's blocked-line
 #: collisions? (it halves the buffer's transitions with the target behind an obstacle)
 ANY_POSE_A34 = [*ANY_POSE_A27, "agent.her.line_of_sight=true"]
+#: a27 at twice the budget (the issue's "longer budget" on the preset; a9 and a19 measured it
+#: on older presets, without the critic LayerNorm, the [256, 256] critic or batch 256). The
+#: committed runs continue a27's 1M-step checkpoints (extensions.json); nothing in training
+#: reads total_steps but the stop
+ANY_POSE_A35 = [*ANY_POSE_A27, "trainer.total_steps=2000000"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -388,6 +393,7 @@ REPRODUCE = [
     ("any_pose_a32", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A32, "seed=range(0,2)"]),
     ("any_pose_a33", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A33, "seed=range(0,2)"]),
     ("any_pose_a34", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A34, "seed=range(0,2)"]),
+    ("any_pose_a35", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A35, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

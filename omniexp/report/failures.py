@@ -147,7 +147,8 @@ def run_groups(
     return groups
 
 
-def _order(by: str, name: str) -> tuple[float, str]:
+def group_order(by: str, name: str) -> tuple[float, str]:
+    """Sort key of group ``name`` of grouping ``by``: clear before blocked, bins by value."""
     if by == "all":
         return (0.0, name)
     if by == "edge":
@@ -164,7 +165,7 @@ def failure_table(
     mean over runs and ``<outcome>_ci`` (low, high)."""
     per_run = [run_groups(d, by, episodes, near) for d in run_dirs]
     total = sum(len(v) for groups in per_run for v in groups.values())
-    names = sorted({g for groups in per_run for g in groups}, key=lambda n: _order(by, n))
+    names = sorted({g for groups in per_run for g in groups}, key=lambda n: group_order(by, n))
     table = []
     for name in names:
         cells = [groups[name] for groups in per_run if groups.get(name)]

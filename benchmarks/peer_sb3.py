@@ -25,8 +25,10 @@ SAC (parking-v0's TQC is SAC with distributional critics, in sb3-contrib, not in
 ``learning_starts`` = ``env.max_episode_steps`` (parking-v0 leaves SB3's 100, its episode
 length: HerReplayBuffer samples only after an episode has ended). No ``VecNormalize`` (parking-v0
 has none; the observation is already scaled). ``--net-arch`` / ``--batch-size`` override
-the zoo values (recorded in ``peer.json``); the zoo nets cost about 7 env steps/s on one
-thread of this machine, [256, 256] with batch 256 about 35-60.
+the zoo values, ``--train-freq N --gradient-steps G`` its one update per env step (G updates
+every N env steps; ``--train-freq 4`` is experiment=any_pose's 0.25 updates per robot-step),
+all recorded in ``peer.json``; the zoo nets cost about 7 env steps/s on one thread of this
+machine, [256, 256] with batch 256 about 35-60.
 
 ``--experiment`` picks another preset's task (e.g. ``paper_map_any_start``: the paper's map
 and target from random starts). ``--eval-interval N`` runs the run's *validation* set (the
@@ -109,8 +111,15 @@ def compose_config(
     return cfg
 
 
-def hyperparameters(cfg: DictConfig, net_arch: list[int] | None, batch: int | None) -> dict:
-    """SAC's arguments: parking-v0's, HER, ``learning_starts`` one episode."""
+def hyperparameters(
+    cfg: DictConfig,
+    net_arch: list[int] | None,
+    batch: int | None,
+    train_freq: int = 1,
+    gradient_steps: int = 1,
+) -> dict:
+    """SAC's arguments: parking-v0's, HER, ``learning_starts`` one episode; ``gradient_steps``
+    updates every ``train_freq`` env steps (zoo: 1 and 1)."""
     steps = int(cfg.trainer.total_steps)
     return {
         "gamma": ZOO_PARKING["gamma"],
@@ -120,8 +129,8 @@ def hyperparameters(cfg: DictConfig, net_arch: list[int] | None, batch: int | No
         "buffer_size": min(ZOO_PARKING["buffer_size"], steps),
         "ent_coef": ZOO_PARKING["ent_coef"],
         "learning_starts": int(cfg.env.max_episode_steps),
-        "train_freq": 1,
-        "gradient_steps": 1,
+        "train_freq": train_freq,
+        "gradient_steps": gradient_steps,
         "policy_kwargs": {"net_arch": net_arch or ZOO_PARKING["net_arch"]},
         "replay_buffer_kwargs": dict(HER),
     }
@@ -287,10 +296,11 @@ def resumed_config(args: argparse.Namespace) -> tuple[DictConfig, dict[str, Any]
     if not (args.out / CHECKPOINT / "progress.json").is_file():
         raise ConfigError(f"--resume: {args.out} has no {CHECKPOINT}/ to continue")
     changes = args.overwrite or args.overrides or args.steps is not None
-    if changes or args.net_arch is not None or args.batch_size is not None:
+    schedule = (args.train_freq, args.gradient_steps) != (1, 1)
+    if changes or schedule or args.net_arch is not None or args.batch_size is not None:
         raise ConfigError(
             "--resume: continues the folder's own run; drop --overwrite, --steps, --net-arch, "
-            "--batch-size and overrides"
+            "--batch-size, --train-freq, --gradient-steps and overrides"
         )
     cfg = OmegaConf.load(args.out / "resolved_config.yaml")
     assert isinstance(cfg, DictConfig)
@@ -319,6 +329,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="the run folder to write")
     parser.add_argument("--net-arch", type=_net_arch, help="e.g. 256,256 (zoo: 512,512,512)")
     parser.add_argument("--batch-size", type=int, help="(zoo: 512)")
+    parser.add_argument("--train-freq", type=int, default=1, help="update every N env steps")
+    parser.add_argument("--gradient-steps", type=int, default=1, help="updates each time")
     parser.add_argument("--overwrite", action="store_true", help="replace a peer in --out")
     parser.add_argument("--experiment", default="any_pose", help="the task's preset (any_pose)")
     parser.add_argument("--eval-interval", type=int, default=0, help="validate every N steps")
@@ -337,6 +349,12 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--steps: must be >= 1, got {args.steps}")
         if args.batch_size is not None and args.batch_size < 1:
             raise ConfigError(f"--batch-size: must be >= 1, got {args.batch_size}")
+        for option, value in (
+            ("--train-freq", args.train_freq),
+            ("--gradient-steps", args.gradient_steps),
+        ):
+            if value < 1:
+                raise ConfigError(f"{option}: must be >= 1, got {value}")
         if args.eval_interval < 0:
             raise ConfigError(f"--eval-interval: must be >= 0, got {args.eval_interval}")
         if args.stop_at is not None and not (0 < args.stop_at <= 1 and args.eval_interval):
@@ -357,7 +375,9 @@ def main(argv: list[str] | None = None) -> int:
                     )
                 shutil.rmtree(args.out)
             cfg = compose_config(args.seed, args.steps, args.overrides, args.experiment)
-            hp = hyperparameters(cfg, args.net_arch, args.batch_size)
+            hp = hyperparameters(
+                cfg, args.net_arch, args.batch_size, args.train_freq, args.gradient_steps
+            )
             args.out.mkdir(parents=True, exist_ok=True)
             write_resolved_config(args.out, cfg)
     except (*USER_ERRORS, HydraException, OSError, ValueError) as exc:  # one line

@@ -274,3 +274,27 @@ def test_a_file_that_is_not_an_sb3_model_is_a_one_line_error(
         assert evaluate.main([str(any_pose_yaml), "--sb3", str(model)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0]
+
+
+def test_the_update_schedule_is_an_option_recorded_with_the_peer(
+    tmp_path: Path, compose_cfg: Callable[..., DictConfig], capsys: pytest.CaptureFixture
+) -> None:
+    """--train-freq 4 (any_pose's 0.25 updates per robot-step) reaches SAC and peer.json, and
+    SB3 then updates once every 4 env steps after learning_starts; 0 is a one-line error."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    peer, out = load_peer_script(), tmp_path / "peer"
+    hp = peer.hyperparameters(compose_cfg("experiment=any_pose"), None, None, 4, 2)
+    assert (hp["train_freq"], hp["gradient_steps"]) == (4, 2)
+    small = ["--net-arch", "16,16", "--batch-size", "16", "--train-freq", "4"]
+    overrides = ["env.max_episode_steps=100", "trainer.test_episodes=1"]
+    assert peer.main(["--steps", "300", "--out", str(out), *small, *overrides]) == 0
+    recorded = json.loads((out / "peer.json").read_text())["hyperparameters"]
+    assert (recorded["train_freq"], recorded["gradient_steps"]) == (4, 1)
+    data, _, _ = load_from_zip_file(out / "model.zip", device="cpu")
+    assert data["_n_updates"] == (300 - 100) // 4  # learning_starts: one 100-step episode
+    capsys.readouterr()
+    assert peer.main(["--steps", "300", "--out", str(tmp_path / "p2"), "--train-freq", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "error: --train-freq: must be >= 1, got 0"
+    assert peer.main(["--resume", "--out", str(out), "--gradient-steps", "2"]) == 2

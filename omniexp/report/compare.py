@@ -32,7 +32,13 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from omniexp.build import make_env
-from omniexp.report.failures import GROUPINGS, group_of, group_order, outcomes, read_episodes
+from omniexp.report.failures import (
+    add_episode_options,
+    group_of,
+    group_order,
+    outcomes,
+    read_episodes,
+)
 from omniexp.report.load import ReportError, expand_paths, find_run_dirs
 from omniexp.runfiles import read_resolved_config
 
@@ -187,15 +193,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--against", nargs="+", required=True, help="the baseline's run folders (or parents)"
     )
-    parser.add_argument(
-        "--episodes",
-        help="each run's omniexp.evaluate record to read instead of test_episodes.jsonl, "
-        "e.g. evaluation_fresh_seed20261231.json",
-    )
-    parser.add_argument("--by", choices=GROUPINGS, default="all", help="episode groups")
-    parser.add_argument(
-        "--near", type=float, default=0.3, help="[m] --by line: 'clear by less than' this"
-    )
+    add_episode_options(parser, by="all")
     parser.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples")
     parser.add_argument("--seed", type=int, default=0, help="the bootstrap's seed")
     parser.add_argument("--out", type=Path, help="also write the table as JSON here")

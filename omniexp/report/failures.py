@@ -213,17 +213,22 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "outcome rates per group (mean over runs, 95%% CI).",
     )
     parser.add_argument("paths", nargs="+", help="run folders or folders holding them")
-    parser.add_argument("--by", choices=GROUPINGS, default="line", help="the grouping")
+    add_episode_options(parser, by="line")
+    parser.add_argument("--out", type=Path, help="also write the table as JSON here")
+    return parser.parse_args(argv)
+
+
+def add_episode_options(parser: argparse.ArgumentParser, by: str) -> None:
+    """``--episodes`` (which record of each run), ``--by`` (default ``by``) and ``--near``."""
     parser.add_argument(
         "--episodes",
         help="each run's omniexp.evaluate record to read instead of test_episodes.jsonl, "
-        "e.g. evaluation_last_target.json",
+        "e.g. evaluation_fresh_seed20261231.json",
     )
+    parser.add_argument("--by", choices=GROUPINGS, default=by, help="the episodes' groups")
     parser.add_argument(
         "--near", type=float, default=0.3, help="[m] --by line: 'clear by less than' this"
     )
-    parser.add_argument("--out", type=Path, help="also write the table as JSON here")
-    return parser.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

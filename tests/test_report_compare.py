@@ -64,8 +64,8 @@ def rows_by(table: list[dict[str, object]]) -> dict[tuple[object, object], dict[
 
 def test_rates_are_means_over_runs_and_the_difference_is_paired(tmp_path: Path) -> None:
     candidate_dirs, baseline_dirs = two_sets(tmp_path)
-    candidate, _ = compare.read_set(candidate_dirs, RECORD, "line", 0.3, "runs")
-    baseline, _ = compare.read_set(baseline_dirs, RECORD, "all", 0.3, "--against")
+    candidate, _ = compare.read_set(candidate_dirs, [RECORD], "line", 0.3, "runs")
+    baseline, _ = compare.read_set(baseline_dirs, [RECORD], "all", 0.3, "--against")
     assert candidate.groups == ["blocked", "blocked", "clear", "clear"]
     baseline = compare.RunSet(baseline.runs, baseline.flags, candidate.groups)
     table = rows_by(compare.compare(candidate, baseline, by="line", resamples=500))
@@ -168,3 +168,24 @@ def test_cli_prints_the_table_writes_json_and_refuses_to_overwrite(tmp_path: Pat
     before = out.read_text()
     assert compare.main(args) == 2
     assert "--out:" in capsys.readouterr().err and out.read_text() == before
+
+
+def test_several_records_are_pooled_one_after_the_other(tmp_path: Path, capsys) -> None:
+    """Two draws of two episodes each: the rates are over all four, and a record that only
+    one set has is an error."""
+    runs = []
+    for name, outcomes in (("c", ["goal", "goal", "collision", "goal"]), ("b", ["out"] * 4)):
+        run = make_run(tmp_path / name, outcomes[:2], LINES[:2])
+        rows = [episode(line, o) for line, o in zip(LINES[2:], outcomes[2:], strict=True)]
+        (run / "evaluation_fresh_seed8.json").write_text(json.dumps({"episodes": rows}))
+        runs.append(run)
+    candidate, keys = compare.read_set(
+        runs[:1], [RECORD, "evaluation_fresh_seed8.json"], "line", 0.3, "runs"
+    )
+    assert len(keys) == 4 and candidate.groups == ["blocked", "blocked", "clear", "clear"]
+    assert candidate.flags["within_goal"].tolist() == [[True, True, False, True]]
+    args = [str(runs[0]), "--against", str(runs[1]), "--episodes", RECORD]
+    assert compare.main([*args, "evaluation_fresh_seed8.json", "--resamples", "200"]) == 0
+    assert "| all (4) | within_goal | 75.00% | 0.00% | +75.00 |" in capsys.readouterr().out
+    assert compare.main([*args, "evaluation_fresh_seed9.json"]) == 2
+    assert "evaluation_fresh_seed9.json does not exist" in capsys.readouterr().err

@@ -1,8 +1,9 @@
-"""``python -m omniexp.report.compare RUN... --against RUN... [--episodes FILE] [--by line]``:
+"""``python -m omniexp.report.compare RUN... --against RUN... [--episodes FILE...] [--by line]``:
 two sets of runs on the same episodes, as a paired difference with its uncertainty.
 
 A screen judges a candidate's runs against a baseline's on one draw of episodes (each run's
-``omniexp.evaluate`` record ``--episodes``, or its own ``test_episodes.jsonl``). Both sets
+``omniexp.evaluate`` record ``--episodes``, or its own ``test_episodes.jsonl``); several
+records are pooled, their episodes one after the other (several draws). Both sets
 must have run exactly the same episodes (layout, start and target), so the difference is
 paired: an episode that is hard for one is hard for the other. Per group of episodes
 (``--by``, as in :mod:`omniexp.report.failures`; ``all`` first) and outcome (within goal,
@@ -63,9 +64,14 @@ def episode_key(row: dict[str, Any]) -> tuple[Any, ...]:
 
 
 def read_set(
-    run_dirs: Sequence[Path], episodes: str | None, by: str, near: float, option: str
+    run_dirs: Sequence[Path],
+    episodes: Sequence[str] | None,
+    by: str,
+    near: float,
+    option: str,
 ) -> tuple[RunSet, list[tuple[Any, ...]]]:
-    """The runs' outcome flags; raises :class:`ReportError` if they ran other episodes."""
+    """The runs' outcome flags on the records ``episodes`` (pooled; None: each run's test
+    set); raises :class:`ReportError` if they ran other episodes."""
     if not run_dirs:
         raise ReportError(f"{option}: no run folders")
     keys: list[tuple[Any, ...]] | None = None
@@ -75,15 +81,19 @@ def read_set(
         config = read_resolved_config(run_dir)
         if config is None:
             raise ReportError(f"{option}: {run_dir} has no readable resolved_config.yaml")
-        rows, generated = read_episodes(run_dir, episodes)
+        records = [read_episodes(run_dir, name) for name in (episodes or [None])]
+        rows = [row for part, _ in records for row in part]
         run_keys = [episode_key(row) for row in rows]
         if keys is None:
             keys = run_keys
+            groups = ["all"] * len(rows)
             if by != "all":
                 env = make_env(OmegaConf.create(config), evaluation=True)
-                groups = [group_of(by, env, row, generated, near) for row in rows]
-            else:
-                groups = ["all"] * len(rows)
+                groups = [
+                    group_of(by, env, row, generated, near)
+                    for part, generated in records
+                    for row in part
+                ]
         elif run_keys != keys:
             raise ReportError(
                 f"{option}: {run_dir} ran other episodes than {run_dirs[0]}; compare records "
@@ -193,7 +203,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--against", nargs="+", required=True, help="the baseline's run folders (or parents)"
     )
-    add_episode_options(parser, by="all")
+    add_episode_options(parser, by="all", pooled=True)
     parser.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples")
     parser.add_argument("--seed", type=int, default=0, help="the bootstrap's seed")
     parser.add_argument("--out", type=Path, help="also write the table as JSON here")

@@ -218,12 +218,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def add_episode_options(parser: argparse.ArgumentParser, by: str) -> None:
-    """``--episodes`` (which record of each run), ``--by`` (default ``by``) and ``--near``."""
+def add_episode_options(parser: argparse.ArgumentParser, by: str, pooled: bool = False) -> None:
+    """``--episodes`` (which record of each run; ``pooled``: one or more), ``--by`` (default
+    ``by``) and ``--near``."""
     parser.add_argument(
         "--episodes",
+        nargs="+" if pooled else None,
         help="each run's omniexp.evaluate record to read instead of test_episodes.jsonl, "
-        "e.g. evaluation_fresh_seed20261231.json",
+        "e.g. evaluation_fresh_seed20261231.json" + (" (several: pooled)" if pooled else ""),
     )
     parser.add_argument("--by", choices=GROUPINGS, default=by, help="the episodes' groups")
     parser.add_argument(

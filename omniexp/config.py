@@ -168,6 +168,7 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("agent.caps_temporal", _ge(0), ">= 0 (0: off)"),
     ("agent.caps_spatial", _ge(0), ">= 0 (0: off)"),
     ("agent.caps_sigma", _ge(0), ">= 0"),
+    ("agent.preactivation_penalty", _ge(0), ">= 0 (0: off)"),
     ("agent.ent_coef", _gt(0), "> 0 (SAC's temperature alpha)"),
     ("agent.target_entropy", lambda v: v is None or _is_num(v), "null or a number (nats)"),
     ("agent.n_step", _int_ge(1), "an integer >= 1 (1: one-step targets)"),

@@ -85,6 +85,7 @@ ADDED_KEYS: dict[str, Any] = {
     "reward.terms.progress.clearance": 0.0,
     "env.task.distance_curriculum_episodes": 0,
     "env.task.curriculum_start_distance": 2.0,
+    "agent.preactivation_penalty": 0.0,
 }
 
 

@@ -219,6 +219,7 @@ class AgentConfig:
     caps_temporal: float = 0.0  # CAPS smoothness weights in the actor loss (0 = off)
     caps_spatial: float = 0.0
     caps_sigma: float = 0.05  # spatial term's observation noise (normalised units)
+    preactivation_penalty: float = 0.0  # lambda of lambda mean(u^2), u the actor's pre-tanh
     batch_size: int = MISSING
     buffer_size: int = MISSING
     learning_starts: int = MISSING

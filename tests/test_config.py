@@ -187,6 +187,7 @@ VALUE_ERRORS = [
     ("agent.grad_clip=0", "agent.grad_clip"),
     ("agent.caps_temporal=-1", "agent.caps_temporal"),
     ("agent.caps_spatial=-0.5", "agent.caps_spatial"),
+    ("agent.preactivation_penalty=-0.1", "agent.preactivation_penalty"),
     ("agent.her.goals=-1", "agent.her.goals"),
     ("agent.her.strategy=episode", "agent.her.strategy"),
     ("agent.noise.kind=pink", "agent.noise.kind"),

@@ -76,6 +76,7 @@ ADDED_OFF = {
     "state.path_direction": False,
     "state.path_resolution": 0.1,
     "reward.terms.progress.clearance": 0.0,
+    "agent.preactivation_penalty": 0.0,
 }
 #: Keys that change what a run prints, logs or saves, not what it learns (resume is exact
 #: from any checkpoint step: tests/test_trainer.py).

@@ -156,6 +156,49 @@ def test_caps_temporal_term_makes_consecutive_actions_closer() -> None:
     assert gaps[5.0] < 0.5 * gaps[0.0]
 
 
+@pytest.mark.parametrize("cls", [DDPG, TD3])
+def test_preactivation_penalty_manual_matches_autograd(cls: type[DDPG]) -> None:
+    ref, fast = pair(cls, preactivation_penalty=0.05)
+    run_both(ref, fast, steps=7)  # the stats include preactivation_loss on both
+    assert_same(ref, fast)
+    plain, _ = pair(cls)
+    run_both(plain, copy.deepcopy(plain), steps=7)
+    assert not torch.equal(plain.actor.net[0].weight, ref.actor.net[0].weight)
+
+
+def test_preactivation_penalty_pulls_a_saturated_actor_out_of_the_tanh() -> None:
+    """An actor pushed deep into its tanh (output bias 8): the critic's gradient there is
+    ~1e-7 and cannot move it; the penalty's (2 lambda u / (B act_dim)) does. Off, nothing
+    about the update changes (bit for bit against an agent built without the key)."""
+    rng = np.random.default_rng(0)
+    batch = make_batch(rng, 128)
+    pre = {}
+    for weight in (0.0, 0.1):
+        torch.manual_seed(0)
+        agent = TD3(OBS, ACT, policy_delay=1, actor_lr=1e-2, preactivation_penalty=weight)
+        with torch.no_grad():
+            agent.actor.net[-2].bias.fill_(8.0)  # the flat vector aliases it
+        for _ in range(40):
+            stats = agent.update(batch)
+        assert ("preactivation_loss" in stats) == (weight > 0)
+        with torch.no_grad():
+            pre[weight] = float(agent.actor.preactivation(torch.from_numpy(batch.obs)).abs().mean())
+    assert pre[0.0] > 7.0 and pre[0.1] < 0.8 * pre[0.0]
+    torch.manual_seed(0)
+    off = TD3(OBS, ACT, policy_delay=1)
+    torch.manual_seed(0)
+    default = TD3(OBS, ACT, policy_delay=1, preactivation_penalty=0.0)
+    run_both(off, default, steps=3)
+    assert_same(off, default, exact=True)
+
+
+def test_preactivation_penalty_is_refused_where_it_has_no_meaning() -> None:
+    with pytest.raises(ValueError, match=r"agent\.preactivation_penalty: must be >= 0"):
+        TD3(OBS, ACT, preactivation_penalty=-1.0)
+    with pytest.raises(ValueError, match=r"agent\.preactivation_penalty: not with CAPS"):
+        TD3(OBS, ACT, preactivation_penalty=0.1, caps_temporal=0.5)
+
+
 def test_grad_clip_and_target_interval_match() -> None:
     ref, fast = pair(grad_clip=0.5, target_update_interval=3)
     run_both(ref, fast, steps=7)

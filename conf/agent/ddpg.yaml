@@ -16,6 +16,9 @@ backend: manual                # manual: hand-written backward (fast) | autograd
 caps_temporal: 0.0
 caps_spatial: 0.0
 caps_sigma: 0.05
+# lambda * mean(u^2) in the actor loss, u the actor's output before its tanh: keeps the actor
+# out of the saturated tanh, where its gradient vanishes. 0: off (the paper).
+preactivation_penalty: 0.0
 batch_size: 64                 # M
 buffer_size: 10000             # |D|
 learning_starts: 500           # P, random-action steps before learning

@@ -134,6 +134,10 @@ class TD3:
             (torch's RNG). 0 (default): off, nothing computed or drawn.
         critic_layer_norm: a LayerNorm before each hidden activation of the critics
             (``network.critic_layer_norm``; not in populations).
+        preactivation_penalty: weight lambda of ``lambda * mean(u^2)`` in the actor loss, u
+            (B, act_dim) the actor's output before its tanh: keeps the actor out of the
+            saturated tanh, where its gradient vanishes (0, default: off; not with CAPS
+            terms, not in populations).
     """
 
     #: whether the trainer explores by sampling the policy (:meth:`sample_batch`, SAC)
@@ -163,16 +167,24 @@ class TD3:
         caps_spatial: float = 0.0,
         caps_sigma: float = 0.05,
         critic_layer_norm: bool = False,
+        preactivation_penalty: float = 0.0,
     ) -> None:
         for key, value in (
             ("caps_temporal", caps_temporal),
             ("caps_spatial", caps_spatial),
             ("caps_sigma", caps_sigma),
+            ("preactivation_penalty", preactivation_penalty),
         ):
             if not value >= 0:
                 raise ValueError(f"agent.{key}: must be >= 0 (0 = off), got {value}")
         self.caps_temporal, self.caps_spatial = float(caps_temporal), float(caps_spatial)
         self.caps_sigma = float(caps_sigma)
+        self.preactivation_penalty = float(preactivation_penalty)
+        if self.preactivation_penalty and self.smoothing:
+            raise ValueError(
+                "agent.preactivation_penalty: not with CAPS terms (agent.caps_temporal, "
+                "agent.caps_spatial); set one of them to 0"
+            )
         if policy_delay < 1:
             raise ValueError(f"agent.policy_delay: must be >= 1, got {policy_delay}")
         if not policy_noise >= 0 or not noise_clip >= 0:
@@ -248,6 +260,7 @@ class TD3:
         # A target network's passes end before its online network's begin (and the act()
         # batch size has its own buffers): each pair shares its buffers.
         self._k_actor = MLPKernel(self.actor.net)
+        self._k_actor.keep_preactivation = self.preactivation_penalty > 0
         self._k_actor_target = MLPKernel(self.actor_target.net, share=self._k_actor)
         self._k_critics = [MLPKernel(c.net) for c in self._critics]
         self._k_critic_targets = [
@@ -455,6 +468,12 @@ class TD3:
             if self.smoothing:
                 grad, stats["caps_loss"] = self._caps_grad(out, buf.grad_action)
                 self._k_actor.backward(grad)
+            elif self.preactivation_penalty:
+                # d(lambda mean(u^2))/du = 2 lambda u / (B act_dim), added after the tanh
+                scale = 2.0 * self.preactivation_penalty / action.numel()
+                self._k_actor.backward(buf.grad_action, output_penalty=scale)
+                u = self._k_actor.output_preactivation(b)  # kept by _init_manual's flag
+                stats["preactivation_loss"] = self.preactivation_penalty * _mean(u**2)
             else:
                 self._k_actor.backward(buf.grad_action)
             self.clip_gradients("actor")
@@ -485,6 +504,12 @@ class TD3:
                 caps = self._caps_terms(out, b)
                 loss = actor_loss + caps
                 stats["caps_loss"] = caps.item()
+            elif self.preactivation_penalty:
+                u = self.actor.preactivation(t["obs"])
+                actor_loss = -self._critics[0](t["obs"], torch.tanh(u)).mean()
+                penalty = self.preactivation_penalty * (u**2).mean()
+                loss = actor_loss + penalty
+                stats["preactivation_loss"] = penalty.item()
             else:
                 actor_loss = loss = -self._critics[0](t["obs"], self.actor(t["obs"])).mean()
             self.critic.requires_grad_(True)

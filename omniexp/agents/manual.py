@@ -165,6 +165,10 @@ class MLPKernel:
                 )
             )
         self._workspaces: dict[int, Workspace] = {}
+        #: forward keeps the output layer's pre-activation u per batch size (the penalty of
+        #: :meth:`backward`'s ``output_penalty`` reads it); off: nothing copied
+        self.keep_preactivation = False
+        self._preactivations: dict[int, Tensor] = {}
         if share is not None:
             shapes = [layer.weight.shape for layer in self.layers]
             if shapes != [layer.weight.shape for layer in share.layers]:
@@ -191,15 +195,34 @@ class MLPKernel:
                     z, (z.shape[1],), n.weight, n.bias, n.eps
                 )
                 ws.y[i] = z
+            if self.keep_preactivation and i == len(self.layers) - 1:
+                u = self._preactivations.get(x.shape[0])
+                if u is None:
+                    u = self._preactivations[x.shape[0]] = torch.empty_like(z)
+                u.copy_(z)  # the activation (tanh_) overwrites z in place
             x = layer.act.forward(z)
             ws.h[i] = x
         return x
 
-    def backward(self, grad: Tensor, *, params: bool = True, inputs: bool = False) -> Tensor | None:
+    def output_preactivation(self, batch: int) -> Tensor:
+        """The output layer's pre-activation u (B, out) of the last :meth:`forward` at batch
+        size ``batch`` (after its LayerNorm, if any), kept with ``keep_preactivation``."""
+        return self._preactivations[batch]
+
+    def backward(
+        self,
+        grad: Tensor,
+        *,
+        params: bool = True,
+        inputs: bool = False,
+        output_penalty: float = 0.0,
+    ) -> Tensor | None:
         """Back-propagate ``grad`` (B, out) through the last :meth:`forward` at batch size B
         (``grad`` may be the workspace's ``d[-1]``: then no transpose is taken). With
         ``params``, writes dL/dW and dL/db into the ``.grad`` views (overwriting them); with
-        ``inputs``, returns dL/dx (B, in), the workspace's ``gin``."""
+        ``inputs``, returns dL/dx (B, in), the workspace's ``gin``. ``output_penalty`` c
+        adds c * u to the gradient at the output layer's pre-activation u (that of a loss
+        term c / 2 * sum(u^2)); 0: nothing added."""
         ws = self._workspaces[grad.shape[0]]
         mm, tsum = torch.mm, torch.sum
         for i in range(len(self.layers) - 1, -1, -1):
@@ -223,6 +246,8 @@ class MLPKernel:
                     n.grad_bias.copy_(grad_shift)
             else:
                 grad = layer.act.grad(grad, ws.z[i], ws.h[i], d)
+            if output_penalty and i == len(self.layers) - 1:
+                grad = grad.add_(self._preactivations[grad.shape[0]], alpha=output_penalty)
             if params:
                 mm(ws.dt[i] if grad is d else grad.t(), ws.x[i], out=layer.grad_weight)
                 tsum(grad, 0, out=layer.grad_bias)

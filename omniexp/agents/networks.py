@@ -70,6 +70,10 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs)
 
+    def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
+        """u (B, act_dim), the output before its tanh: ``forward`` is tanh(u)."""
+        return self.net[:-1](obs)
+
 
 class Critic(nn.Module):
     """Action value: (state (B, obs_dim), action (B, act_dim)) -> Q (B, 1).

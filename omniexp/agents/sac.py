@@ -70,6 +70,7 @@ class SAC(TD3):
         caps_spatial: float = 0.0,
         caps_sigma: float = 0.05,
         critic_layer_norm: bool = False,
+        preactivation_penalty: float = 0.0,
     ) -> None:
         if backend != "autograd":
             raise ValueError(
@@ -78,6 +79,11 @@ class SAC(TD3):
         if caps_temporal or caps_spatial:
             raise ValueError(
                 "agent.caps_temporal, agent.caps_spatial: SAC has no CAPS terms; must be 0"
+            )
+        if preactivation_penalty:
+            raise ValueError(
+                "agent.preactivation_penalty: SAC's log density already penalises a saturated "
+                f"tanh; must be 0, got {preactivation_penalty}"
             )
         if not (isinstance(ent_coef, int | float) and ent_coef > 0):
             raise ValueError(f"agent.ent_coef: must be > 0, got {ent_coef}")

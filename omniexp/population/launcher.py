@@ -70,7 +70,8 @@ def _done(config: DictConfig) -> bool:
 def population_key(config: DictConfig) -> str | None:
     """Equal strings for sweep jobs that can train in one population; ``None`` for a job that
     runs alone: an agent other than DDPG / TD3, the autograd backend, CAPS terms
-    (``agent.caps_temporal`` / ``caps_spatial`` > 0), ``agent.n_step`` > 1,
+    (``agent.caps_temporal`` / ``caps_spatial`` > 0), ``agent.preactivation_penalty`` > 0,
+    ``agent.n_step`` > 1,
     ``network.critic_layer_norm``,
     ``trainer.resume``, or a job already
     done under ``trainer.skip_done``. ``config`` is a job's sweep config (with its ``hydra``
@@ -85,6 +86,8 @@ def population_key(config: DictConfig) -> str | None:
     if agent.get("_target_") not in POPULATION_AGENTS or agent.get("backend", "manual") != "manual":
         return None
     if agent.get("caps_temporal") or agent.get("caps_spatial"):
+        return None
+    if agent.get("preactivation_penalty"):  # the stacked learner has no such term
         return None
     if agent.get("n_step", 1) != 1:  # n-step returns: the single trainer's queues
         return None

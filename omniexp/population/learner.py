@@ -70,6 +70,8 @@ def check_compatible(agents: Sequence[TD3]) -> None:
             raise ValueError("population: agent.backend must be manual")
         if a.smoothing:
             raise ValueError("population: agent.caps_temporal / caps_spatial must be 0")
+        if a.preactivation_penalty:
+            raise ValueError("population: agent.preactivation_penalty must be 0")
         for key in SHARED:
             if getattr(a, key) != getattr(first, key):
                 raise ValueError(f"population: members differ in agent.{key}")

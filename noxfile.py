@@ -283,6 +283,10 @@ ANY_POSE_A34 = [*ANY_POSE_A27, "agent.her.line_of_sight=true"]
 #: committed runs continue a27's 1M-step checkpoints (extensions.json); nothing in training
 #: reads total_steps but the stop
 ANY_POSE_A35 = [*ANY_POSE_A27, "trainer.total_steps=2000000"]
+#: a27 with lambda = 0.01 * mean(u^2) in the actor loss, u its pre-tanh output: a27's actor
+#: holds 67% of its outputs at |u| > 3, where the tanh passes < 1% of the critic's gradient
+#: (report.saturation); with a27's |dQ/da| ~ 1 the penalty balances the critic near |u| ~ 2.7
+ANY_POSE_A36 = [*ANY_POSE_A27, "agent.preactivation_penalty=0.01"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -394,6 +398,7 @@ REPRODUCE = [
     ("any_pose_a33", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A33, "seed=range(0,2)"]),
     ("any_pose_a34", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A34, "seed=range(0,2)"]),
     ("any_pose_a35", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A35, "seed=range(0,2)"]),
+    ("any_pose_a36", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A36, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

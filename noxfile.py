@@ -287,6 +287,9 @@ ANY_POSE_A35 = [*ANY_POSE_A27, "trainer.total_steps=2000000"]
 #: holds 67% of its outputs at |u| > 3, where the tanh passes < 1% of the critic's gradient
 #: (report.saturation); with a27's |dQ/da| ~ 1 the penalty balances the critic near |u| ~ 2.7
 ANY_POSE_A36 = [*ANY_POSE_A27, "agent.preactivation_penalty=0.01"]
+#: a36 sensing the map's nearest edge (a28's state): a27's critic cannot see the edge (no
+#: heading), a28's sees it but its saturated actor does not follow; both fixed together
+ANY_POSE_A37 = [*ANY_POSE_A36, "state.sense_walls=true"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -399,6 +402,7 @@ REPRODUCE = [
     ("any_pose_a34", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A34, "seed=range(0,2)"]),
     ("any_pose_a35", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A35, "seed=range(0,2)"]),
     ("any_pose_a36", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A36, "seed=range(0,2)"]),
+    ("any_pose_a37", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A37, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

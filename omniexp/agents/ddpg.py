@@ -505,6 +505,7 @@ class TD3:
                 loss = actor_loss + caps
                 stats["caps_loss"] = caps.item()
             elif self.preactivation_penalty:
+                assert isinstance(self.actor, Actor)  # TD3's, not SAC's (which refuses it)
                 u = self.actor.preactivation(t["obs"])
                 actor_loss = -self._critics[0](t["obs"], torch.tanh(u)).mean()
                 penalty = self.preactivation_penalty * (u**2).mean()

@@ -81,7 +81,8 @@ def read_set(
         config = read_resolved_config(run_dir)
         if config is None:
             raise ReportError(f"{option}: {run_dir} has no readable resolved_config.yaml")
-        records = [read_episodes(run_dir, name) for name in (episodes or [None])]
+        names: list[str | None] = list(episodes) if episodes else [None]
+        records = [read_episodes(run_dir, name) for name in names]
         rows = [row for part, _ in records for row in part]
         run_keys = [episode_key(row) for row in rows]
         if keys is None:

@@ -219,7 +219,8 @@ def record_extension(cfg: DictConfig, run_dir: Path, step: int) -> None:
     """After a resume: if ``trainer.total_steps`` grew or a :data:`SELECTION_KEYS` value
     changed, write the new values into the run's ``resolved_config.yaml`` and append
     ``{from_total_steps, to_total_steps, at_step, time}`` (with ``changed``: ``{key: [from,
-    to]}`` when a selection key changed) to ``extensions.json``."""
+    to]}`` when a selection key changed) to ``extensions.json``. A grown run's
+    ``status.json`` says ``running`` until the launch writes its outcome."""
     stored = read_resolved_config(run_dir)
     if stored is None:
         return
@@ -250,6 +251,9 @@ def record_extension(cfg: DictConfig, run_dir: Path, step: int) -> None:
         stored["trainer"]["total_steps"] = new
     write_atomic(run_dir / RESOLVED_CONFIG, OmegaConf.to_yaml(OmegaConf.create(stored)))
     write_json(run_dir / EXTENSIONS, record)
+    status = read_json(run_dir / "status.json")
+    if grew and status is not None:  # its "ok" was the shorter run's: not finished any more
+        write_json(run_dir / "status.json", {**status, "status": "running", "error": None})
     log.info("%s: resumed with total_steps %s -> %d, changed %s", run_dir, old, new, changed)
 
 

@@ -36,7 +36,7 @@ from omniexp.build import make_trainer
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import CheckpointError, ConfigError, DiskFullError, RunDirError
 from omniexp.run import train
-from omniexp.rundir import RunLock, check_argv, check_launch, unwritable_line
+from omniexp.rundir import RunLock, check_argv, check_launch, finished, unwritable_line
 from omniexp.train.checkpoint import load_checkpoint, save_checkpoint
 
 DOC = ROOT / "docs" / "reliability.md"
@@ -179,7 +179,12 @@ def test_resume_with_a_larger_budget_is_allowed_and_recorded(
     shutil.copytree(finished_run, run_dir)
     cfg = compose_run("trainer.resume=true", "trainer.total_steps=450")
     check_launch(cfg, run_dir)
+    assert finished(run_dir)
     assert train(cfg, run_dir)["env_steps"] == 450
+    # the 300-step run's "ok" is not left standing while the extension trains (the task
+    # writes the new outcome after train returns)
+    assert json.loads((run_dir / "status.json").read_text())["status"] == "running"
+    assert not finished(run_dir)
     [record] = json.loads((run_dir / "extensions.json").read_text())["extensions"]
     assert (record["from_total_steps"], record["to_total_steps"], record["at_step"]) == (
         300,
@@ -675,7 +680,8 @@ def reliability_markdown() -> str:
         "  `trainer.total_steps` may grow and `trainer.candidate_actors` (selection only) change:",
         "  the new values are written into `resolved_config.yaml` and each extension appended to",
         "  `extensions.json` (`from_total_steps`, `to_total_steps`, `at_step`, `time`, and",
-        "  `changed` for a changed selection key).",
+        "  `changed` for a changed selection key). A finished run so extended says `running` in",
+        "  `status.json` until it ends (`ok`, `interrupted` or `failed` again).",
         "- `trainer.resume=true` into a folder without a checkpoint warns `nothing to resume in",
         "  <dir>; starting from step 0` and trains: re-launching a whole sweep with resume is then",
         "  safe for jobs that never started.",

@@ -1,0 +1,5 @@
+- experiment=any_pose
+- agent.her.line_of_sight=true
+- seed=0
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -1,0 +1,5 @@
+- experiment=any_pose
+- trainer.total_steps=2000000
+- seed=0
+- trainer.progress=false
+- trainer.resume=true

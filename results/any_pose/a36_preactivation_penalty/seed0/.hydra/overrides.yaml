@@ -1,0 +1,5 @@
+- experiment=any_pose
+- agent.preactivation_penalty=0.01
+- seed=0
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -25,11 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
 
-from omniexp.build import make_env
-from omniexp.env.tasks import episode_set
 from omniexp.errors import USER_ERRORS
+from omniexp.report.draw import run_draw
 from omniexp.report.load import ReportError, expand_paths, find_run_dirs
 
 SATURATED = 3.0  # |u| beyond which tanh'(u) < 0.01
@@ -69,19 +67,7 @@ def run_saturation(run_dir: Path, policy_name: str, episodes: int, seed: int | N
     from omniexp.evaluate import load_actor, load_agent, select_actor
 
     torch.set_num_threads(1)
-    if not (run_dir / "resolved_config.yaml").is_file():
-        raise ReportError(f"{run_dir}: no resolved_config.yaml")
-    cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
-    assert isinstance(cfg, DictConfig)
-    env = make_env(cfg, evaluation=True)
-    t = cfg.trainer
-    tasks = episode_set(
-        env.task_distribution,
-        env.configured_task,
-        int(t.get("test_seed", 2)) if seed is None else seed,
-        episodes,
-        "test",
-    )
+    cfg, env, tasks = run_draw(run_dir, episodes, seed)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
     critic = None
     if (run_dir / "checkpoints" / "last.pt").is_file():

@@ -37,13 +37,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import OmegaConf
 
-from omniexp.build import make_env
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
-from omniexp.env.tasks import Task, episode_set
+from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
+from omniexp.report.draw import run_draw
 from omniexp.report.load import ReportError, expand_paths, find_run_dirs
 
 QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -185,20 +185,8 @@ def run_stalls(
     from omniexp.report.gain import critic_q
 
     torch.set_num_threads(1)
-    if not (run_dir / "resolved_config.yaml").is_file():
-        raise ReportError(f"{run_dir}: no resolved_config.yaml")
-    cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
-    assert isinstance(cfg, DictConfig)
-    env = make_env(cfg, evaluation=True)
+    cfg, env, tasks = run_draw(run_dir, episodes, seed)
     t = cfg.trainer
-    count = int(t.get("test_episodes", 100)) if episodes is None else episodes
-    tasks = episode_set(
-        env.task_distribution,
-        env.configured_task,
-        int(t.get("test_seed", 2)) if seed is None else seed,
-        count,
-        "test",
-    )
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
     q = None
     if (run_dir / "checkpoints" / "last.pt").is_file():

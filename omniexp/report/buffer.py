@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from omniexp.build import make_env
 from omniexp.env.states import GoalObstaclesState
 from omniexp.errors import USER_ERRORS
-from omniexp.report.load import ReportError, expand_paths, find_run_dirs
+from omniexp.report.load import ReportError, run_folders
 
 
 def behind_sensed_obstacle(
@@ -89,9 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if not args.radius > 0:
             raise ReportError(f"--radius: must be > 0, got {args.radius}")
-        run_dirs = [d for root in expand_paths(args.paths) for d in find_run_dirs(root)]
-        if not run_dirs:
-            raise ReportError(f"{' '.join(args.paths)}: no run folders")
+        run_dirs = run_folders(args.paths)
         rows = [(d, *buffer_blocked_share(d, args.radius)) for d in run_dirs]
     except (ReportError, *USER_ERRORS) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -212,6 +212,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def _run_dirs(patterns: Sequence[str]) -> list[Path]:
+    """Run folders under ``patterns``, none allowed (:func:`read_set` names the option)."""
     return [d for root in expand_paths(patterns) for d in find_run_dirs(root)]
 
 

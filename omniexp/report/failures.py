@@ -38,7 +38,7 @@ from omegaconf import OmegaConf
 
 from omniexp.build import make_env
 from omniexp.env.omni_pose_env import OmniPoseEnv
-from omniexp.report.load import ReportError, expand_paths, find_run_dirs
+from omniexp.report.load import ReportError, run_folders
 from omniexp.report.stats import bootstrap_ci
 from omniexp.runfiles import read_resolved_config
 
@@ -238,9 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if not args.near > 0:
             raise ReportError(f"--near: must be > 0 (metres), got {args.near}")
-        run_dirs = [d for root in expand_paths(args.paths) for d in find_run_dirs(root)]
-        if not run_dirs:
-            raise ReportError(f"{' '.join(args.paths)}: no run folders")
+        run_dirs = run_folders(args.paths)
         if args.out is not None and args.out.exists():
             raise ReportError(f"--out: {args.out} exists; choose another file")
         table = failure_table(run_dirs, args.by, args.episodes, args.near)

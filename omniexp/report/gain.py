@@ -35,7 +35,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy
 from omniexp.env.tasks import Task, episode_set
 from omniexp.errors import USER_ERRORS
-from omniexp.report.load import ReportError, expand_paths, find_run_dirs
+from omniexp.report.load import ReportError, run_folders
 from omniexp.sim.angles import wrap
 
 QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -166,9 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.targets < 1 or not all(a > 0 for a in args.angles):
             raise ReportError("--targets: must be >= 1; --angles: must be > 0 [deg]")
-        run_dirs = [d for root in expand_paths(args.paths) for d in find_run_dirs(root)]
-        if not run_dirs:
-            raise ReportError(f"{' '.join(args.paths)}: no run folders")
+        run_dirs = run_folders(args.paths)
         angles = sorted(args.angles)
         rows = [(d, run_gain(d, args.policy, args.targets, angles, args.critic)) for d in run_dirs]
     except (ReportError, *USER_ERRORS) as exc:

@@ -92,6 +92,15 @@ def expand_paths(patterns: Sequence[str]) -> list[Path]:
     return roots
 
 
+def run_folders(patterns: Sequence[str]) -> list[Path]:
+    """Every run folder under the paths or glob patterns (:func:`expand_paths`,
+    :func:`find_run_dirs`); raises ReportError if there is none."""
+    run_dirs = [d for root in expand_paths(patterns) for d in find_run_dirs(root)]
+    if not run_dirs:
+        raise ReportError(f"{' '.join(patterns)}: no run folders")
+    return run_dirs
+
+
 def override_key(override: str) -> str:
     """``+a.b=1`` -> ``a.b``; ``~a`` -> ``a``; ``hydra/launcher=joblib`` -> ``hydra/launcher``."""
     return override.lstrip("+~").split("=", 1)[0]

@@ -28,7 +28,7 @@ import numpy as np
 
 from omniexp.errors import USER_ERRORS
 from omniexp.report.draw import run_draw
-from omniexp.report.load import ReportError, expand_paths, find_run_dirs
+from omniexp.report.load import ReportError, run_folders
 
 SATURATED = 3.0  # |u| beyond which tanh'(u) < 0.01
 
@@ -136,9 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.episodes < 1:
             raise ReportError(f"--episodes: must be >= 1, got {args.episodes}")
-        run_dirs = [d for root in expand_paths(args.paths) for d in find_run_dirs(root)]
-        if not run_dirs:
-            raise ReportError(f"{' '.join(args.paths)}: no run folders")
+        run_dirs = run_folders(args.paths)
         rows = [(d, run_saturation(d, args.policy, args.episodes, args.seed)) for d in run_dirs]
     except (ReportError, *USER_ERRORS) as exc:
         print(f"error: {exc}", file=sys.stderr)

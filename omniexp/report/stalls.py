@@ -44,7 +44,7 @@ from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
 from omniexp.report.draw import run_draw
-from omniexp.report.load import ReportError, expand_paths, find_run_dirs
+from omniexp.report.load import ReportError, run_folders
 
 QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 STILL_WINDOW, STILL_DISTANCE = 50, 0.05  # [steps], [m]
@@ -286,9 +286,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ReportError(f"--episodes: must be >= 1, got {args.episodes}")
         if args.parts < 1:
             raise ReportError(f"--parts: must be >= 1, got {args.parts}")
-        run_dirs = [d for root in expand_paths(args.paths) for d in find_run_dirs(root)]
-        if not run_dirs:
-            raise ReportError(f"{' '.join(args.paths)}: no run folders")
+        run_dirs = run_folders(args.paths)
         if args.training:
             _print_training([(d, r) for d in run_dirs for r in training_stalls(d, args.parts)])
             return 0

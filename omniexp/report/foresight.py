@@ -1,0 +1,266 @@
+"""``python -m omniexp.report.foresight RUN... [--policy P] [--episodes N] [--seed S...]
+[--steps K] [--samples M] [--out FILE]``: whether a run's critic foresees the collisions and
+exits its actor drives into, and whether following the critic would avert them.
+
+The greedy policy is driven on the episodes ``omniexp.evaluate`` would draw (``--episodes``
+from each ``--seed``, pooled; default the run's test set). The critic's *search* at a state
+rates M + 1 candidate actions with the run's online critic (the min of TD3's twins): the
+greedy action, M/2 uniform in [-1, 1]^act_dim and M/2 Gaussian around the greedy one (std
+0.2, clipped), drawn from a fixed seed. Its *gap* is the best candidate's Q minus the greedy
+action's, >= 0: how much better than the actor's choice the critic rates some action.
+
+Per run the table gives:
+
+* ``unsafe``: the episodes that end in a collision or off the map;
+* the median gap over the last ``--steps`` steps before each such end, and the share of
+  those steps whose gap exceeds the 90th percentile of the *control*: the steps of the
+  episodes that end within goal while the robot is farther than 0.5 m from the target
+  (every 5th one), where the same search beats the actor by what it beats it by anywhere;
+* ``rescued``: each unsafe episode replayed from ``--steps`` steps before its end with the
+  search choosing every action from there on (the argmax of its candidates): the share that
+  then ends within goal, and the share that is no longer unsafe (within goal or stalled).
+
+A large gap before the end and a high rescue rate mean that the critic knows a way out that
+the actor does not take (the actor's optimisation fails); a gap like the control's and no
+rescue mean that the critic does not see the end coming (its values are wrong there).
+Needs the run's ``checkpoints/last.pt`` and a deterministic actor (TD3 / DDPG).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from omniexp.env.omni_pose_env import OmniPoseEnv
+from omniexp.env.rollout import Policy, run_episode
+from omniexp.env.tasks import Task
+from omniexp.errors import USER_ERRORS
+from omniexp.report.draw import run_draw
+from omniexp.report.load import ReportError, run_folders
+from omniexp.train.protocol import Tolerance, episode_row
+
+QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+SEARCH_STD = 0.2  # std of the candidates around the greedy action (normalised action units)
+CONTROL_DISTANCE = 0.5  # [m] control steps are farther than this from the target
+CONTROL_EVERY = 5  # every 5th such step
+CONTROL_QUANTILE = 0.9
+
+
+class Search:
+    """The critic's search at a state: M + 1 candidate actions (see the module docstring),
+    the same M random offsets at every state (drawn once from ``seed``)."""
+
+    def __init__(self, q: QFunction, act_dim: int, samples: int, seed: int = 0) -> None:
+        rng = np.random.default_rng(seed)
+        half = samples // 2
+        self.q = q
+        self.uniform = rng.uniform(-1.0, 1.0, (samples - half, act_dim)).astype(np.float32)
+        self.offsets = rng.normal(0.0, SEARCH_STD, (half, act_dim)).astype(np.float32)
+
+    def candidates(self, greedy: np.ndarray) -> np.ndarray:
+        """(M + 1, act_dim): the greedy action (row 0), then the uniform and local ones."""
+        local = np.clip(greedy[None] + self.offsets, -1.0, 1.0)
+        return np.concatenate([greedy[None].astype(np.float32), self.uniform, local])
+
+    def rate(self, obs: np.ndarray, greedy: np.ndarray) -> tuple[float, np.ndarray]:
+        """(gap, best action): the best candidate's Q minus the greedy action's, and that
+        candidate (act_dim,)."""
+        actions = self.candidates(greedy)
+        values = self.q(np.repeat(obs[None].astype(np.float32), len(actions), axis=0), actions)
+        best = int(np.argmax(values))
+        return float(values[best] - values[0]), actions[best]
+
+
+@dataclass(frozen=True)
+class Foresight:
+    """One run's figures (see the module docstring); NaN where there is nothing to measure."""
+
+    episodes: int
+    unsafe: int
+    gap_before_end: float  # median over the last K steps of the unsafe episodes
+    control_gap: float  # median over the control steps
+    control_gap_p90: float
+    above_control: float  # share of the steps before an unsafe end with a gap > control p90
+    rescued_within_goal: float  # share of the unsafe episodes
+    rescued_safe: float
+
+
+def _median(values: list[float]) -> float:
+    return float(np.median(values)) if values else float("nan")
+
+
+def _visited(env: OmniPoseEnv, policy: Policy, task: Task) -> tuple[list[np.ndarray], dict]:
+    """The observations the greedy policy meets on ``task`` (one per action) and the
+    episode's metrics."""
+    seen: list[np.ndarray] = []
+
+    def recording(obs: np.ndarray) -> np.ndarray:
+        seen.append(np.array(obs, dtype=np.float32))
+        return policy(obs)
+
+    return seen, run_episode(env, recording, {"task": task}).metrics
+
+
+def _replay(env: OmniPoseEnv, policy: Policy, search: Search, task: Task, switch: int) -> dict:
+    """The episode's metrics when the greedy policy acts for ``switch`` steps and the search's
+    best candidate from then on."""
+    steps = 0
+
+    def switched(obs: np.ndarray) -> np.ndarray:
+        nonlocal steps
+        steps += 1
+        greedy = policy(obs)
+        return greedy if steps <= switch else search.rate(obs, greedy)[1]
+
+    return run_episode(env, switched, {"task": task}).metrics
+
+
+def measure(
+    env: OmniPoseEnv,
+    policy: Policy,
+    search: Search,
+    tasks: Sequence[Task],
+    tol: Tolerance,
+    steps: int,
+) -> Foresight:
+    """The figures of ``policy`` and ``search`` on ``tasks`` (see the module docstring)."""
+    before: list[float] = []
+    control: list[float] = []
+    unsafe: list[tuple[Task, int]] = []
+    for task in tasks:
+        seen, metrics = _visited(env, policy, task)
+        row = episode_row(task, metrics, tol)
+        if row["collision"] or row["out_of_map"]:
+            unsafe.append((task, len(seen)))
+            before += [search.rate(o, policy(o))[0] for o in seen[-steps:]]
+        elif row["within_goal"]:
+            far = [o for o, p in zip(seen, env_distances(env, task, seen), strict=True) if p]
+            control += [search.rate(o, policy(o))[0] for o in far[::CONTROL_EVERY]]
+    p90 = float(np.quantile(control, CONTROL_QUANTILE)) if control else float("nan")
+    outcomes = [
+        episode_row(task, _replay(env, policy, search, task, max(length - steps, 0)), tol)
+        for task, length in unsafe
+    ]
+    n = len(unsafe)
+    return Foresight(
+        episodes=len(tasks),
+        unsafe=n,
+        gap_before_end=_median(before),
+        control_gap=_median(control),
+        control_gap_p90=p90,
+        above_control=float(np.mean(np.array(before) > p90)) if before and control else np.nan,
+        rescued_within_goal=sum(r["within_goal"] for r in outcomes) / n if n else np.nan,
+        rescued_safe=sum(not (r["collision"] or r["out_of_map"]) for r in outcomes) / n
+        if n
+        else np.nan,
+    )
+
+
+def env_distances(env: OmniPoseEnv, task: Task, seen: list[np.ndarray]) -> list[bool]:
+    """Per observation of a greedy replay of ``task``: whether the robot was farther than
+    :data:`CONTROL_DISTANCE` from the target (from the env's path after the replay)."""
+    path = env.path[: len(seen)]
+    target = np.asarray(task.target[:2], dtype=float)
+    return (np.hypot(*(path[:, :2] - target).T) > CONTROL_DISTANCE).tolist()
+
+
+def run_foresight(
+    run_dir: Path,
+    policy_name: str,
+    episodes: int | None,
+    seeds: Sequence[int | None],
+    steps: int,
+    samples: int,
+) -> Foresight:
+    """Load the run's actor and critic and measure them on the draws of ``seeds`` (see the
+    module docstring)."""
+    import torch
+
+    from omniexp.agents.networks import actor_policy
+    from omniexp.evaluate import load_agent, select_actor
+    from omniexp.report.gain import critic_q
+
+    torch.set_num_threads(1)
+    cfg, env, tasks = run_draw(run_dir, episodes, seeds[0])
+    for seed in seeds[1:]:
+        tasks += run_draw(run_dir, episodes, seed)[2]
+    if not (run_dir / "checkpoints" / "last.pt").is_file():
+        raise ReportError(f"{run_dir}: no checkpoints/last.pt (the critic is needed)")
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
+    agent, state = load_agent(run_dir, cfg, obs_dim, act_dim)
+    if agent.stochastic:
+        raise ReportError(f"{run_dir}: a stochastic actor (SAC); needs TD3 / DDPG")
+    policy = actor_policy(select_actor(agent, state, policy_name, run_dir))
+    t = cfg.trainer
+    tol = Tolerance(
+        float(t.get("goal_position_tol", 0.02)), float(t.get("goal_orientation_tol_deg", 1.0))
+    )
+    return measure(env, policy, Search(critic_q(agent), act_dim, samples), tasks, tol, steps)
+
+
+def _pct(value: float) -> str:
+    return "–" if np.isnan(value) else f"{value:.0%}"
+
+
+def _num(value: float) -> str:
+    return "–" if np.isnan(value) else f"{value:.2f}"
+
+
+def markdown(rows: list[tuple[Path, Foresight]], steps: int) -> str:
+    """The table of the module docstring."""
+    lines = [
+        f"| run | episodes | unsafe | gap, last {steps} steps (median) | control gap (median, "
+        "p90) | steps above control p90 | rescued: within goal | rescued: safe |",
+        "|---|---:|---:|---:|---|---:|---:|---:|",
+    ]
+    for d, f in rows:
+        lines.append(
+            f"| {d} | {f.episodes} | {f.unsafe} | {_num(f.gap_before_end)} | "
+            f"{_num(f.control_gap)}, {_num(f.control_gap_p90)} | {_pct(f.above_control)} | "
+            f"{_pct(f.rescued_within_goal)} | {_pct(f.rescued_safe)} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m omniexp.report.foresight",
+        description="Whether the critic foresees the actor's collisions and exits.",
+    )
+    parser.add_argument("paths", nargs="+", help="run folders (with checkpoints/last.pt)")
+    parser.add_argument("--policy", default="last_target", help="last | last_target | best")
+    parser.add_argument("--episodes", type=int, default=None, help="episodes (the test set's)")
+    parser.add_argument(
+        "--seed", type=int, nargs="+", default=[None], help="draw seeds, pooled (the test set's)"
+    )
+    parser.add_argument("--steps", type=int, default=10, help="steps before an unsafe end (10)")
+    parser.add_argument("--samples", type=int, default=1024, help="search candidates (1024)")
+    parser.add_argument("--out", type=Path, default=None, help="also write the rows as JSON")
+    args = parser.parse_args(argv)
+    try:
+        for key in ("episodes", "steps", "samples"):
+            value = getattr(args, key)
+            if value is not None and value < (2 if key == "samples" else 1):
+                low = 2 if key == "samples" else 1
+                raise ReportError(f"--{key}: must be >= {low}, got {value}")
+        rows = [
+            (d, run_foresight(d, args.policy, args.episodes, args.seed, args.steps, args.samples))
+            for d in run_folders(args.paths)
+        ]
+    except (ReportError, *USER_ERRORS) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(markdown(rows, args.steps))
+    if args.out is not None:
+        args.out.write_text(json.dumps({str(d): asdict(f) for d, f in rows}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

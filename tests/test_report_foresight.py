@@ -1,0 +1,79 @@
+"""``python -m omniexp.report.foresight``: whether the critic foresees the actor's collisions and
+exits, and whether following it averts them."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_report_stalls import ANY_POSE
+from test_trainer import run_tiny
+
+from omniexp.report import foresight
+from omniexp.report.draw import run_draw
+from omniexp.train.protocol import Tolerance
+
+
+def prefers(best: np.ndarray) -> foresight.QFunction:
+    """A critic that rates an action by minus its squared distance to ``best``."""
+    return lambda obs, actions: -((actions - best) ** 2).sum(axis=1)
+
+
+def test_search_rates_the_greedy_action_against_uniform_and_local_candidates() -> None:
+    search = foresight.Search(prefers(np.zeros(3, dtype=np.float32)), 3, samples=64, seed=1)
+    greedy = np.array([0.95, -0.95, 0.5], dtype=np.float32)
+    c = search.candidates(greedy)
+    assert c.shape == (65, 3) and np.array_equal(c[0], greedy)
+    assert np.abs(c).max() <= 1.0  # local candidates are clipped to the action box
+    assert np.all(np.abs(c[33:] - greedy) <= 4 * foresight.SEARCH_STD + 1e-6)
+    gap, best = search.rate(np.zeros(5, dtype=np.float32), greedy)
+    assert gap == pytest.approx(float((greedy**2).sum() - (best**2).sum()))
+    assert gap > 1.0 and (best**2).sum() < 0.5  # a uniform candidate nearer the optimum
+    # an actor that already picks the critic's optimum leaves no gap
+    assert search.rate(np.zeros(5, dtype=np.float32), np.zeros(3, dtype=np.float32))[0] == 0.0
+
+
+def test_a_critic_that_prefers_standing_still_rescues_a_policy_that_drives_off(
+    tmp_path: Path,
+) -> None:
+    run = tmp_path / "run"
+    run_tiny(run, *ANY_POSE)
+    _, env, tasks = run_draw(run, 6, 3)
+    drive = np.array([1.0, -1.0, 0.0], dtype=np.float32)  # full-speed translation
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return drive
+
+    search = foresight.Search(prefers(np.zeros(3, dtype=np.float32)), 3, samples=256)
+    search.uniform[0] = 0.0  # standing still is among the candidates
+    f = foresight.measure(env, policy, search, tasks, Tolerance(), steps=5)
+    assert f.episodes == 6 and f.unsafe >= 3, "driving straight ends in a wall or an obstacle"
+    assert f.gap_before_end == pytest.approx(2.0)  # |drive|^2 against standing still
+    assert math.isnan(f.control_gap)  # no episode ends within goal: no control
+    assert f.rescued_safe == 1.0  # standing still from 5 steps before the end: never unsafe
+    assert f.rescued_within_goal == 0.0
+    # a critic that wants what the actor does sees nothing coming and rescues nothing
+    same = foresight.Search(prefers(drive), 3, samples=256)
+    g = foresight.measure(env, policy, same, tasks, Tolerance(), steps=5)
+    assert g.unsafe == f.unsafe and g.gap_before_end == 0.0 and g.rescued_safe == 0.0
+
+
+def test_cli_measures_a_tiny_run_and_refuses_bad_counts(tmp_path: Path, capsys) -> None:
+    run = tmp_path / "run"
+    run_tiny(run, *ANY_POSE)
+    out = tmp_path / "f.json"
+    args = [str(run), "--episodes", "3", "--seed", "5", "6", "--samples", "16", "--out", str(out)]
+    assert foresight.main(args) == 0
+    (row,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith(f"| {run}")]
+    assert row.split("|")[2].strip() == "6"  # two draws of 3, pooled
+    assert json.loads(out.read_text())[str(run)]["episodes"] == 6
+    for bad in (["--samples", "1"], ["--steps", "0"], ["--episodes", "0"]):
+        assert foresight.main([str(run), *bad]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: {bad[0]}:") and err.count("\n") == 1
+    (run / "checkpoints" / "last.pt").unlink()
+    assert foresight.main([str(run)]) == 2
+    assert "no checkpoints/last.pt" in capsys.readouterr().err

@@ -2,7 +2,7 @@
 
 ``python -m omniexp.evaluate RUN_DIR... [--policy best|last|last_target] [--episodes N]
 [--layouts A:B] [--seed S] [--controller reference] [--episodes-from RUN] [--paper-episode]
-[--out PATH] [--draw-failures DIR]``
+[--critic-search M] [--out PATH] [--draw-failures DIR]``
 
 ``python -m omniexp.evaluate [RUN_DIR | CONFIG.yaml] --sb3 MODEL.zip [...]``
 
@@ -29,6 +29,11 @@ noise) on a set of test episodes (omniexp/env/tasks.py):
 where the run shipped its target actor, ``last_target``); ``last_target`` is the last
 checkpoint's target actor (the Polyak average of the online actor,
 ``trainer.candidate_actors``).
+``--critic-search M`` acts with the run's critic's best of the policy's action and M random
+candidates around and beside it (:class:`omniexp.agents.search.CriticSearch`: one step of
+policy improvement, deterministic; TD3 / DDPG), the critic from ``checkpoints/last.pt`` or
+from an :data:`ACTORS_FILE` that holds it; the policy is recorded as
+``<policy>+critic_search<M>`` and the default file is ``evaluation_critic_search.json``.
 ``--controller reference`` drives the classical reference controller
 (omniexp/controllers/reference.py, the floor) on exactly the same episodes instead, ending
 on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
@@ -87,10 +92,14 @@ from omniexp.train.protocol import Tolerance, run_set
 if TYPE_CHECKING:
     import torch
 
+    from omniexp.agents.search import QFunction
+
 POLICIES = ("best", "last", "last_target")
-#: The run's actors alone (online, target, best; tens of kB, no critic, no replay buffer):
-#: written by ``python -m omniexp.export RUN --format actors`` into committed run summaries,
-#: so that a summary can be evaluated on new episodes after its run folder is gone.
+#: The run's actors (online, target, best) and its online critic, no replay buffer (a few
+#: hundred kB): written by ``python -m omniexp.export RUN --format actors`` into committed
+#: run summaries, so that a summary can be evaluated on new episodes (also with
+#: ``--critic-search``) after its run folder is gone. Files written before 2026-12-21 hold
+#: no critic.
 ACTORS_FILE = "actors.pt"
 ACTORS_FORMAT = "omniexp-actors-1"
 #: The SB3 model of a peer folder (``benchmarks/peer_sb3.py``).
@@ -136,6 +145,31 @@ def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, whic
     return actor_policy(load_actor(run_dir, cfg, obs_dim, act_dim, which))
 
 
+def load_critic(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int) -> QFunction:
+    """The run's online critic (the min of TD3's twins) from ``checkpoints/last.pt``, else from
+    the folder's :data:`ACTORS_FILE`; refused for a stochastic actor (SAC)."""
+    from omniexp.agents.search import critic_q
+    from omniexp.build import make_agent
+
+    if (run_dir / "checkpoints" / "last.pt").is_file():
+        agent, _ = load_agent(run_dir, cfg, obs_dim, act_dim)
+    else:
+        saved = _saved_actors(run_dir)
+        if "critic" not in saved:
+            raise CheckpointError(
+                f"{run_dir / ACTORS_FILE}: holds no critic (exported before 2026-12-21); "
+                "--critic-search needs checkpoints/last.pt or a new export"
+            )
+        agent = make_agent(cfg, obs_dim, act_dim)
+        agent.critic.load_state_dict(saved["critic"])
+    if agent.stochastic:
+        raise ConfigError(
+            f"--critic-search: needs a deterministic actor (TD3 / DDPG); {run_dir} trained "
+            f"{type(agent).__name__}"
+        )
+    return critic_q(agent)
+
+
 def load_agent(
     run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int
 ) -> tuple[Any, dict[str, Any]]:
@@ -172,10 +206,22 @@ def actors_state(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int) -> 
     actors: dict[str, Any] = {
         "actor": agent.actor.state_dict(),
         "actor_target": agent.actor_target.state_dict(),
+        "critic": agent.critic.state_dict(),
     }
     if state.get("best"):
         actors["best"] = state["best"]["actor"]
     return {"format": ACTORS_FORMAT, "agent": actors}
+
+
+def _saved_actors(run_dir: Path) -> dict[str, Any]:
+    """The state dicts of the folder's :data:`ACTORS_FILE` (under ``actor``, ...)."""
+    from omniexp.train.checkpoint import load_checkpoint
+
+    path = run_dir / ACTORS_FILE
+    state = load_checkpoint(path)
+    if state["format"] != ACTORS_FORMAT:
+        raise CheckpointError(f"{path}: not an actors file ({ACTORS_FORMAT})")
+    return dict(state["agent"])
 
 
 def load_saved_actor(
@@ -183,13 +229,9 @@ def load_saved_actor(
 ) -> torch.nn.Module:
     """``which`` actor (see :func:`load_actor`) from the folder's :data:`ACTORS_FILE`."""
     from omniexp.build import make_agent
-    from omniexp.train.checkpoint import load_checkpoint
 
     path = run_dir / ACTORS_FILE
-    state = load_checkpoint(path)
-    if state["format"] != ACTORS_FORMAT:
-        raise CheckpointError(f"{path}: not an actors file ({ACTORS_FORMAT})")
-    saved = state["agent"]
+    saved = _saved_actors(run_dir)
     agent = make_agent(cfg, obs_dim, act_dim)
     agent.actor.load_state_dict(saved["actor"])
     agent.actor_target.load_state_dict(saved["actor_target"])
@@ -330,12 +372,14 @@ def evaluate_run(
     episodes_from: Path | None = None,
     draw: Path | None = None,
     paper_episode: bool = False,
+    critic_search: int | None = None,
 ) -> dict[str, Any]:
     """One run's evaluation record: what was evaluated on which episodes, the summary and
     the episodes. ``sb3``: that SB3 model on ``run_dir``'s episodes (a run folder or a
     config YAML); a peer folder's own model without. ``episodes_from``: the episodes of that
     run folder or config instead (:func:`with_episodes_of`). ``paper_episode``: only the
-    config's fixed episode (``env.configured_task``)."""
+    config's fixed episode (``env.configured_task``). ``critic_search``: act with the critic's
+    search over that many random candidates (:class:`~omniexp.agents.search.SearchPolicy`)."""
     cfg = _load_config(run_dir)
     if episodes_from is not None:
         cfg = with_episodes_of(cfg, _load_config(episodes_from))
@@ -343,6 +387,8 @@ def evaluate_run(
         sb3 = run_dir / PEER_MODEL
     if sb3 is not None and policy_name is not None:
         raise ConfigError("--policy: an SB3 model has one policy; drop --policy")
+    if sb3 is not None and critic_search is not None:
+        raise ConfigError("--critic-search: searches an omniexp run's critic, not an SB3 model's")
     if sb3 is None and controller is None and run_dir.is_file():
         raise ConfigError(f"{run_dir}: a config file has no policy; add --sb3 MODEL.zip")
     t = cfg.trainer
@@ -381,6 +427,12 @@ def evaluate_run(
         obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
         assert obs_shape is not None and act_shape is not None
         policy = load_policy(run_dir, cfg, obs_shape[0], act_shape[0], which)
+        if critic_search is not None:
+            from omniexp.agents.search import CriticSearch, SearchPolicy
+
+            q = load_critic(run_dir, cfg, obs_shape[0], act_shape[0])
+            policy = SearchPolicy(policy, CriticSearch(q, act_shape[0], critic_search))
+            which = f"{which}+critic_search{critic_search}"
     summary, rows = run_set(env, policy, tasks, tol)
     if draw is not None:
         draw_failures(env, policy, tasks, rows, draw / run_dir.name)
@@ -390,6 +442,7 @@ def evaluate_run(
         **({"model": str(sb3)} if sb3 is not None else {}),
         "seed": None if paper_episode else draw_seed,
         "paper_episode": paper_episode,
+        "critic_search": critic_search,
         "layouts": list(layouts) if layouts else None,
         "task": OmegaConf.to_container(cfg.env.task) if "task" in cfg.env else None,
         "episodes_from": str(episodes_from) if episodes_from is not None else None,
@@ -438,8 +491,11 @@ def _out_path(
     model: str | None,
     episodes_from: Path | None = None,
     paper_episode: bool = False,
+    critic_search: int | None = None,
 ) -> Path:
     name = "evaluation_reference.json" if controller == "reference" else "evaluation.json"
+    if critic_search is not None:
+        name = "evaluation_critic_search.json"
     if paper_episode:
         name = name.replace(".json", "_paper_episode.json")
     if episodes_from is not None:  # never the run's own evaluation file
@@ -487,6 +543,12 @@ def main(argv: list[str] | None = None) -> int:
         help="the config's one fixed episode (Tables 5 and 6's) instead of a test set",
     )
     parser.add_argument(
+        "--critic-search",
+        type=int,
+        metavar="M",
+        help="act with the critic's best of the policy's action and M random candidates",
+    )
+    parser.add_argument(
         "--draw-failures",
         type=Path,
         metavar="DIR",
@@ -507,6 +569,13 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
         if args.seed is not None and args.seed < 0:
             raise ConfigError(f"--seed: must be >= 0, got {args.seed}")
+        if args.critic_search is not None:
+            if args.critic_search < 2:
+                raise ConfigError(f"--critic-search: must be >= 2, got {args.critic_search}")
+            if args.controller is not None or args.sb3 is not None:
+                raise ConfigError(
+                    "--critic-search: searches an omniexp run's critic; drop --controller / --sb3"
+                )
         layouts = _layouts(args.layouts)
         if args.paper_episode:
             keys = ("episodes", "layouts", "seed")
@@ -541,11 +610,11 @@ def main(argv: list[str] | None = None) -> int:
         try:
             record = evaluate_run(
                 run_dir, args.policy, args.episodes, layouts, args.seed, args.controller,
-                args.sb3, args.episodes_from, draw, args.paper_episode,
+                args.sb3, args.episodes_from, draw, args.paper_episode, args.critic_search,
             )  # fmt: skip
             path = _out_path(
                 run_dir, args.out, several, args.controller, record.get("model"),
-                args.episodes_from, args.paper_episode,
+                args.episodes_from, args.paper_episode, args.critic_search,
             )  # fmt: skip
             tmp = path.with_name(f".{path.name}.tmp")
             tmp.write_text(json.dumps(record, indent=1) + "\n")

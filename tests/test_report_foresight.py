@@ -12,28 +12,15 @@ import pytest
 from test_report_stalls import ANY_POSE
 from test_trainer import run_tiny
 
+from omniexp.agents.search import CriticSearch, QFunction
 from omniexp.report import foresight
 from omniexp.report.draw import run_draw
 from omniexp.train.protocol import Tolerance
 
 
-def prefers(best: np.ndarray) -> foresight.QFunction:
+def prefers(best: np.ndarray) -> QFunction:
     """A critic that rates an action by minus its squared distance to ``best``."""
     return lambda obs, actions: -((actions - best) ** 2).sum(axis=1)
-
-
-def test_search_rates_the_greedy_action_against_uniform_and_local_candidates() -> None:
-    search = foresight.Search(prefers(np.zeros(3, dtype=np.float32)), 3, samples=64, seed=1)
-    greedy = np.array([0.95, -0.95, 0.5], dtype=np.float32)
-    c = search.candidates(greedy)
-    assert c.shape == (65, 3) and np.array_equal(c[0], greedy)
-    assert np.abs(c).max() <= 1.0  # local candidates are clipped to the action box
-    assert np.all(np.abs(c[33:] - greedy) <= 4 * foresight.SEARCH_STD + 1e-6)
-    gap, best = search.rate(np.zeros(5, dtype=np.float32), greedy)
-    assert gap == pytest.approx(float((greedy**2).sum() - (best**2).sum()))
-    assert gap > 1.0 and (best**2).sum() < 0.5  # a uniform candidate nearer the optimum
-    # an actor that already picks the critic's optimum leaves no gap
-    assert search.rate(np.zeros(5, dtype=np.float32), np.zeros(3, dtype=np.float32))[0] == 0.0
 
 
 def test_a_critic_that_prefers_standing_still_rescues_a_policy_that_drives_off(
@@ -47,7 +34,7 @@ def test_a_critic_that_prefers_standing_still_rescues_a_policy_that_drives_off(
     def policy(obs: np.ndarray) -> np.ndarray:
         return drive
 
-    search = foresight.Search(prefers(np.zeros(3, dtype=np.float32)), 3, samples=256)
+    search = CriticSearch(prefers(np.zeros(3, dtype=np.float32)), 3, samples=256)
     search.uniform[0] = 0.0  # standing still is among the candidates
     f = foresight.measure(env, policy, search, tasks, Tolerance(), steps=5)
     assert f.episodes == 6 and f.unsafe >= 3, "driving straight ends in a wall or an obstacle"
@@ -56,7 +43,7 @@ def test_a_critic_that_prefers_standing_still_rescues_a_policy_that_drives_off(
     assert f.rescued_safe == 1.0  # standing still from 5 steps before the end: never unsafe
     assert f.rescued_within_goal == 0.0
     # a critic that wants what the actor does sees nothing coming and rescues nothing
-    same = foresight.Search(prefers(drive), 3, samples=256)
+    same = CriticSearch(prefers(drive), 3, samples=256)
     g = foresight.measure(env, policy, same, tasks, Tolerance(), steps=5)
     assert g.unsafe == f.unsafe and g.gap_before_end == 0.0 and g.rescued_safe == 0.0
 

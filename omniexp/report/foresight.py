@@ -4,10 +4,11 @@ exits its actor drives into, and whether following the critic would avert them.
 
 The greedy policy is driven on the episodes ``omniexp.evaluate`` would draw (``--episodes``
 from each ``--seed``, pooled; default the run's test set). The critic's *search* at a state
-rates M + 1 candidate actions with the run's online critic (the min of TD3's twins): the
-greedy action, M/2 uniform in [-1, 1]^act_dim and M/2 Gaussian around the greedy one (std
-0.2, clipped), drawn from a fixed seed. Its *gap* is the best candidate's Q minus the greedy
-action's, >= 0: how much better than the actor's choice the critic rates some action.
+(:class:`omniexp.agents.search.CriticSearch`) rates M + 1 candidate actions with the run's
+online critic (the min of TD3's twins): the greedy action, M/2 uniform in [-1, 1]^act_dim
+and M/2 Gaussian around the greedy one (std 0.2, clipped), drawn from a fixed seed. Its
+*gap* is the best candidate's Q minus the greedy action's, >= 0: how much better than the
+actor's choice the critic rates some action.
 
 Per run the table gives:
 
@@ -31,12 +32,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from omniexp.agents.search import CriticSearch, critic_q
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
@@ -45,36 +47,9 @@ from omniexp.report.draw import run_draw
 from omniexp.report.load import ReportError, run_folders
 from omniexp.train.protocol import Tolerance, episode_row
 
-QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
-SEARCH_STD = 0.2  # std of the candidates around the greedy action (normalised action units)
 CONTROL_DISTANCE = 0.5  # [m] control steps are farther than this from the target
 CONTROL_EVERY = 5  # every 5th such step
 CONTROL_QUANTILE = 0.9
-
-
-class Search:
-    """The critic's search at a state: M + 1 candidate actions (see the module docstring),
-    the same M random offsets at every state (drawn once from ``seed``)."""
-
-    def __init__(self, q: QFunction, act_dim: int, samples: int, seed: int = 0) -> None:
-        rng = np.random.default_rng(seed)
-        half = samples // 2
-        self.q = q
-        self.uniform = rng.uniform(-1.0, 1.0, (samples - half, act_dim)).astype(np.float32)
-        self.offsets = rng.normal(0.0, SEARCH_STD, (half, act_dim)).astype(np.float32)
-
-    def candidates(self, greedy: np.ndarray) -> np.ndarray:
-        """(M + 1, act_dim): the greedy action (row 0), then the uniform and local ones."""
-        local = np.clip(greedy[None] + self.offsets, -1.0, 1.0)
-        return np.concatenate([greedy[None].astype(np.float32), self.uniform, local])
-
-    def rate(self, obs: np.ndarray, greedy: np.ndarray) -> tuple[float, np.ndarray]:
-        """(gap, best action): the best candidate's Q minus the greedy action's, and that
-        candidate (act_dim,)."""
-        actions = self.candidates(greedy)
-        values = self.q(np.repeat(obs[None].astype(np.float32), len(actions), axis=0), actions)
-        best = int(np.argmax(values))
-        return float(values[best] - values[0]), actions[best]
 
 
 @dataclass(frozen=True)
@@ -107,7 +82,9 @@ def _visited(env: OmniPoseEnv, policy: Policy, task: Task) -> tuple[list[np.ndar
     return seen, run_episode(env, recording, {"task": task}).metrics
 
 
-def _replay(env: OmniPoseEnv, policy: Policy, search: Search, task: Task, switch: int) -> dict:
+def _replay(
+    env: OmniPoseEnv, policy: Policy, search: CriticSearch, task: Task, switch: int
+) -> dict:
     """The episode's metrics when the greedy policy acts for ``switch`` steps and the search's
     best candidate from then on."""
     steps = 0
@@ -124,7 +101,7 @@ def _replay(env: OmniPoseEnv, policy: Policy, search: Search, task: Task, switch
 def measure(
     env: OmniPoseEnv,
     policy: Policy,
-    search: Search,
+    search: CriticSearch,
     tasks: Sequence[Task],
     tol: Tolerance,
     steps: int,
@@ -184,7 +161,6 @@ def run_foresight(
 
     from omniexp.agents.networks import actor_policy
     from omniexp.evaluate import load_agent, select_actor
-    from omniexp.report.gain import critic_q
 
     torch.set_num_threads(1)
     cfg, env, tasks = run_draw(run_dir, episodes, seeds[0])
@@ -201,7 +177,7 @@ def run_foresight(
     tol = Tolerance(
         float(t.get("goal_position_tol", 0.02)), float(t.get("goal_orientation_tol_deg", 1.0))
     )
-    return measure(env, policy, Search(critic_q(agent), act_dim, samples), tasks, tol, steps)
+    return measure(env, policy, CriticSearch(critic_q(agent), act_dim, samples), tasks, tol, steps)
 
 
 def _pct(value: float) -> str:

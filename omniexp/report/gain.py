@@ -22,14 +22,14 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from omniexp.agents.search import QFunction, critic_q
 from omniexp.build import make_env
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy
@@ -38,7 +38,6 @@ from omniexp.errors import USER_ERRORS
 from omniexp.report.load import ReportError, run_folders
 from omniexp.sim.angles import wrap
 
-QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """obs (n, obs_dim), actions (n, act_dim) -> Q (n,)."""
 
 SWEEP = np.linspace(-0.3, 0.3, 61)
@@ -103,23 +102,6 @@ def critic_multipliers(
             scores = q(np.repeat(obs[None], len(SWEEP), axis=0), actions.astype(np.float32))
             out[i, j] = _step_multiplier(env, task, d, actions[int(np.argmax(scores))])
     return out
-
-
-def critic_q(agent: Any) -> QFunction:
-    """The agent's online critic as a :data:`QFunction` (the min over TD3's twins)."""
-    import torch
-
-    from omniexp.agents.ddpg import critic_nets
-
-    nets = critic_nets(agent.critic)
-
-    def q(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        with torch.inference_mode():
-            o, a = torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(actions)
-            values = torch.stack([net(o, a).reshape(-1) for net in nets]).amin(dim=0)
-        return values.numpy()
-
-    return q
 
 
 def run_gain(

@@ -32,13 +32,14 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from omegaconf import OmegaConf
 
+from omniexp.agents.search import QFunction, critic_q
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
@@ -46,7 +47,6 @@ from omniexp.errors import USER_ERRORS
 from omniexp.report.draw import run_draw
 from omniexp.report.load import ReportError, run_folders
 
-QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 STILL_WINDOW, STILL_DISTANCE = 50, 0.05  # [steps], [m]
 FLIP_WINDOW = 100  # [steps]
 RANDOM_ACTIONS = 4096
@@ -182,7 +182,6 @@ def run_stalls(
 
     from omniexp.agents.networks import actor_policy
     from omniexp.evaluate import load_actor, load_agent, select_actor
-    from omniexp.report.gain import critic_q
 
     torch.set_num_threads(1)
     cfg, env, tasks = run_draw(run_dir, episodes, seed)

@@ -1,0 +1,77 @@
+"""The critic's search over actions at a state: one step of policy improvement on a trained
+deterministic actor (TD3 / DDPG) by its own critic.
+
+At a state with observation ``obs`` the search rates M + 1 candidate actions with the critic:
+the actor's greedy action, M/2 uniform in [-1, 1]^act_dim and M/2 Gaussian around the greedy
+one (std :data:`SEARCH_STD`, clipped to the action box). The random parts are drawn once
+from a fixed seed, so the search, and a policy that acts with it, is deterministic. The
+greedy action is a candidate: the chosen action is never rated below it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+#: (obs (N, obs_dim) float32, actions (N, act_dim) float32) -> Q (N,)
+QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+Policy = Callable[[np.ndarray], np.ndarray]
+SEARCH_STD = 0.2  # std of the candidates around the greedy action (normalised action units)
+
+
+def critic_q(agent: Any) -> QFunction:
+    """The agent's online critic as a :data:`QFunction` (the min over TD3's twins)."""
+    import torch
+
+    from omniexp.agents.ddpg import critic_nets
+
+    nets = critic_nets(agent.critic)
+
+    def q(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            o, a = torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(actions)
+            values = torch.stack([net(o, a).reshape(-1) for net in nets]).amin(dim=0)
+        return values.numpy()
+
+    return q
+
+
+class CriticSearch:
+    """The search of the module docstring with ``samples`` = M random candidates (>= 2),
+    drawn from ``seed``."""
+
+    def __init__(self, q: QFunction, act_dim: int, samples: int, seed: int = 0) -> None:
+        if samples < 2:
+            raise ValueError(f"critic search: samples must be >= 2, got {samples}")
+        rng = np.random.default_rng(seed)
+        half = samples // 2
+        self.q = q
+        self.uniform = rng.uniform(-1.0, 1.0, (samples - half, act_dim)).astype(np.float32)
+        self.offsets = rng.normal(0.0, SEARCH_STD, (half, act_dim)).astype(np.float32)
+
+    def candidates(self, greedy: np.ndarray) -> np.ndarray:
+        """(M + 1, act_dim) float32: the greedy action (row 0), the uniform ones, the local ones."""
+        greedy = np.asarray(greedy, dtype=np.float32)
+        local = np.clip(greedy[None] + self.offsets, -1.0, 1.0)
+        return np.concatenate([greedy[None], self.uniform, local])
+
+    def rate(self, obs: np.ndarray, greedy: np.ndarray) -> tuple[float, np.ndarray]:
+        """(gap, best): the best candidate's Q minus the greedy action's (>= 0) and that
+        candidate (act_dim,); the first best one on ties, so the greedy action when it is."""
+        actions = self.candidates(greedy)
+        obs = np.repeat(np.asarray(obs, dtype=np.float32)[None], len(actions), axis=0)
+        values = self.q(obs, actions)
+        best = int(np.argmax(values))
+        return float(values[best] - values[0]), actions[best]
+
+
+class SearchPolicy:
+    """A :data:`Policy` that acts with ``search``'s best candidate around ``policy``'s action."""
+
+    def __init__(self, policy: Policy, search: CriticSearch) -> None:
+        self.policy, self.search = policy, search
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.search.rate(obs, self.policy(obs))[1]

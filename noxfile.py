@@ -290,6 +290,11 @@ ANY_POSE_A36 = [*ANY_POSE_A27, "agent.preactivation_penalty=0.01"]
 #: a36 sensing the map's nearest edge (a28's state): a27's critic cannot see the edge (no
 #: heading), a28's sees it but its saturated actor does not follow; both fixed together
 ANY_POSE_A37 = [*ANY_POSE_A36, "state.sense_walls=true"]
+#: a27 with SB3 TD3's [256, 256] actor instead of the paper's [32, 256, 32]: before a27's
+#: collisions and exits its critic rates some action 1-2.8 above the actor's, where it rates
+#: one 0.1-0.2 above it along successful episodes (report.foresight): the actor falls short
+#: of its critic in those rare states
+ANY_POSE_A39 = [*ANY_POSE_A27, "network.actor_hidden=[256,256]"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -403,6 +408,7 @@ REPRODUCE = [
     ("any_pose_a35", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A35, "seed=range(0,2)"]),
     ("any_pose_a36", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A36, "seed=range(0,2)"]),
     ("any_pose_a37", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A37, "seed=range(0,2)"]),
+    ("any_pose_a39", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A39, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

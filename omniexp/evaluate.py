@@ -158,14 +158,14 @@ def load_critic(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int) -> Q
         if "critic" not in saved:
             raise CheckpointError(
                 f"{run_dir / ACTORS_FILE}: holds no critic (exported before 2026-12-21); "
-                "--critic-search needs checkpoints/last.pt or a new export"
+                "the critic's search needs checkpoints/last.pt or a new export"
             )
         agent = make_agent(cfg, obs_dim, act_dim)
         agent.critic.load_state_dict(saved["critic"])
     if agent.stochastic:
         raise ConfigError(
-            f"--critic-search: needs a deterministic actor (TD3 / DDPG); {run_dir} trained "
-            f"{type(agent).__name__}"
+            f"{run_dir}: the critic's search needs a deterministic actor (TD3 / DDPG); the "
+            f"run trained {type(agent).__name__}"
         )
     return critic_q(agent)
 

@@ -27,8 +27,9 @@ package: ``pip install "omniexp[export]"``, which also brings ``onnxruntime``).
 
 ``--format actors`` writes the actors' weights (online, target and, for a
 ``trainer.final_policy=best`` run, the best one) and the online critic's, no replay buffer
-(default ``RUN_DIR/export/actors.pt``, no sidecar): ``results/collect.sh`` puts it into each committed run summary as ``actors.pt``,
-where ``omniexp.evaluate`` reads it when the folder has no ``checkpoints/last.pt``.
+(default ``RUN_DIR/export/actors.pt``, no sidecar): ``results/collect.sh`` puts it into
+each committed run summary as ``actors.pt``, where ``omniexp.evaluate`` reads it when the
+folder has no ``checkpoints/last.pt``.
 """
 
 from __future__ import annotations

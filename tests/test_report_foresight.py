@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +64,16 @@ def test_cli_measures_a_tiny_run_and_refuses_bad_counts(tmp_path: Path, capsys) 
         assert foresight.main([str(run), *bad]) == 2
         err = capsys.readouterr().err
         assert err.startswith(f"error: {bad[0]}:") and err.count("\n") == 1
-    (run / "checkpoints" / "last.pt").unlink()
-    assert foresight.main([str(run)]) == 2
-    assert "no checkpoints/last.pt" in capsys.readouterr().err
+    # a collected summary (actors.pt with the critic, no checkpoint) gives the same figures
+    summary = tmp_path / "summary"
+    collect = Path(__file__).parents[1] / "results" / "collect.sh"
+    env = {**os.environ, "PYTHON": sys.executable}
+    subprocess.run(["bash", str(collect), str(run), str(summary)], check=True, env=env)
+    again = tmp_path / "g.json"
+    assert foresight.main([str(summary), *args[1:-1], str(again)]) == 0
+    capsys.readouterr()
+    assert json.loads(again.read_text())[str(summary)] == json.loads(out.read_text())[str(run)]
+    (summary / "actors.pt").unlink()
+    assert foresight.main([str(summary)]) == 2
+    err = capsys.readouterr().err
+    assert "actors.pt: file not found" in err and err.count("\n") == 1

@@ -24,7 +24,8 @@ Per run the table gives:
 A large gap before the end and a high rescue rate mean that the critic knows a way out that
 the actor does not take (the actor's optimisation fails); a gap like the control's and no
 rescue mean that the critic does not see the end coming (its values are wrong there).
-Needs the run's ``checkpoints/last.pt`` and a deterministic actor (TD3 / DDPG).
+Needs a deterministic actor (TD3 / DDPG) and the run's critic: its ``checkpoints/last.pt``,
+or a collected summary's ``actors.pt`` that holds the critic.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from omniexp.agents.search import CriticSearch, critic_q
+from omniexp.agents.search import CriticSearch
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
@@ -159,25 +160,20 @@ def run_foresight(
     module docstring)."""
     import torch
 
-    from omniexp.agents.networks import actor_policy
-    from omniexp.evaluate import load_agent, select_actor
+    from omniexp.evaluate import load_critic, load_policy
 
     torch.set_num_threads(1)
     cfg, env, tasks = run_draw(run_dir, episodes, seeds[0])
     for seed in seeds[1:]:
         tasks += run_draw(run_dir, episodes, seed)[2]
-    if not (run_dir / "checkpoints" / "last.pt").is_file():
-        raise ReportError(f"{run_dir}: no checkpoints/last.pt (the critic is needed)")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
-    agent, state = load_agent(run_dir, cfg, obs_dim, act_dim)
-    if agent.stochastic:
-        raise ReportError(f"{run_dir}: a stochastic actor (SAC); needs TD3 / DDPG")
-    policy = actor_policy(select_actor(agent, state, policy_name, run_dir))
+    q = load_critic(run_dir, cfg, obs_dim, act_dim)
+    policy = load_policy(run_dir, cfg, obs_dim, act_dim, policy_name)
     t = cfg.trainer
     tol = Tolerance(
         float(t.get("goal_position_tol", 0.02)), float(t.get("goal_orientation_tol_deg", 1.0))
     )
-    return measure(env, policy, CriticSearch(critic_q(agent), act_dim, samples), tasks, tol, steps)
+    return measure(env, policy, CriticSearch(q, act_dim, samples), tasks, tol, steps)
 
 
 def _pct(value: float) -> str:

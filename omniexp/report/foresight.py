@@ -205,7 +205,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="python -m omniexp.report.foresight",
         description="Whether the critic foresees the actor's collisions and exits.",
     )
-    parser.add_argument("paths", nargs="+", help="run folders (with checkpoints/last.pt)")
+    parser.add_argument("paths", nargs="+", help="run folders or summaries (with the critic)")
     parser.add_argument("--policy", default="last_target", help="last | last_target | best")
     parser.add_argument("--episodes", type=int, default=None, help="episodes (the test set's)")
     parser.add_argument(

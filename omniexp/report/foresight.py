@@ -99,6 +99,18 @@ def _replay(
     return run_episode(env, switched, {"task": task}).metrics
 
 
+def _far_from_target(env: OmniPoseEnv, task: Task, seen: list[np.ndarray]) -> list[bool]:
+    """Per observation ``seen`` of the episode just run on ``task``: whether the robot was
+    farther than :data:`CONTROL_DISTANCE` from the target (read from the env's path)."""
+    path = env.path[: len(seen)]
+    target = np.asarray(task.target[:2], dtype=float)
+    return (np.hypot(*(path[:, :2] - target).T) > CONTROL_DISTANCE).tolist()
+
+
+def _share(flags: list[bool]) -> float:
+    return sum(flags) / len(flags) if flags else float("nan")
+
+
 def measure(
     env: OmniPoseEnv,
     policy: Policy,
@@ -118,34 +130,23 @@ def measure(
             unsafe.append((task, len(seen)))
             before += [search.rate(o, policy(o))[0] for o in seen[-steps:]]
         elif row["within_goal"]:
-            far = [o for o, p in zip(seen, env_distances(env, task, seen), strict=True) if p]
+            far = [o for o, f in zip(seen, _far_from_target(env, task, seen), strict=True) if f]
             control += [search.rate(o, policy(o))[0] for o in far[::CONTROL_EVERY]]
     p90 = float(np.quantile(control, CONTROL_QUANTILE)) if control else float("nan")
     outcomes = [
         episode_row(task, _replay(env, policy, search, task, max(length - steps, 0)), tol)
         for task, length in unsafe
     ]
-    n = len(unsafe)
     return Foresight(
         episodes=len(tasks),
-        unsafe=n,
+        unsafe=len(unsafe),
         gap_before_end=_median(before),
         control_gap=_median(control),
         control_gap_p90=p90,
         above_control=float(np.mean(np.array(before) > p90)) if before and control else np.nan,
-        rescued_within_goal=sum(r["within_goal"] for r in outcomes) / n if n else np.nan,
-        rescued_safe=sum(not (r["collision"] or r["out_of_map"]) for r in outcomes) / n
-        if n
-        else np.nan,
+        rescued_within_goal=_share([r["within_goal"] for r in outcomes]),
+        rescued_safe=_share([not (r["collision"] or r["out_of_map"]) for r in outcomes]),
     )
-
-
-def env_distances(env: OmniPoseEnv, task: Task, seen: list[np.ndarray]) -> list[bool]:
-    """Per observation of a greedy replay of ``task``: whether the robot was farther than
-    :data:`CONTROL_DISTANCE` from the target (from the env's path after the replay)."""
-    path = env.path[: len(seen)]
-    target = np.asarray(task.target[:2], dtype=float)
-    return (np.hypot(*(path[:, :2] - target).T) > CONTROL_DISTANCE).tolist()
 
 
 def run_foresight(

@@ -1,0 +1,5 @@
+- experiment=any_pose
+- network.actor_hidden=[256,256]
+- seed=1
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -295,6 +295,7 @@ ANY_POSE_A37 = [*ANY_POSE_A36, "state.sense_walls=true"]
 #: one 0.1-0.2 above it along successful episodes (report.foresight): the actor falls short
 #: of its critic in those rare states
 ANY_POSE_A39 = [*ANY_POSE_A27, "network.actor_hidden=[256,256]"]
+ANY_POSE_A40 = [*ANY_POSE_A27, "agent.search_samples=32"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -409,6 +410,7 @@ REPRODUCE = [
     ("any_pose_a36", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A36, "seed=range(0,2)"]),
     ("any_pose_a37", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A37, "seed=range(0,2)"]),
     ("any_pose_a39", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A39, "seed=range(0,2)"]),
+    ("any_pose_a40", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A40, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

@@ -86,6 +86,10 @@ ADDED_KEYS: dict[str, Any] = {
     "env.task.distance_curriculum_episodes": 0,
     "env.task.curriculum_start_distance": 2.0,
     "agent.preactivation_penalty": 0.0,
+    "agent.search_samples": 0,
+    "agent.search_states": 64,
+    "agent.search_margin": 1.0,
+    "agent.search_weight": 5.0,
 }
 
 

@@ -220,6 +220,10 @@ class AgentConfig:
     caps_spatial: float = 0.0
     caps_sigma: float = 0.05  # spatial term's observation noise (normalised units)
     preactivation_penalty: float = 0.0  # lambda of lambda mean(u^2), u the actor's pre-tanh
+    search_samples: int = 0  # the critic's search as the actor's target (0 = off)
+    search_states: int = 64  # batch states searched per actor update
+    search_margin: float = 1.0  # Q gap above which the best candidate is the target
+    search_weight: float = 5.0  # weight of |mu(s) - a*|^2 in the actor loss
     batch_size: int = MISSING
     buffer_size: int = MISSING
     learning_starts: int = MISSING

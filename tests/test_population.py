@@ -213,6 +213,8 @@ def test_population_refuses_incompatible_agents() -> None:
         PopulationTD3([TD3(3, 3, caps_temporal=0.1)], gens[:1])
     with pytest.raises(ValueError, match=r"agent\.preactivation_penalty must be 0"):
         PopulationTD3([TD3(3, 3, preactivation_penalty=0.1)], gens[:1])
+    with pytest.raises(ValueError, match=r"agent\.search_samples must be 0"):
+        PopulationTD3([TD3(3, 3, search_samples=8)], gens[:1])
 
 
 def test_lr_runs_and_plan() -> None:
@@ -248,6 +250,7 @@ def test_population_key(compose_cfg: Callable[..., DictConfig]) -> None:
     assert population_key(compose_cfg("experiment=best", "agent.caps_temporal=0.1")) is None
     assert population_key(compose_cfg("agent.caps_spatial=0.1")) is None
     assert population_key(compose_cfg("experiment=best", "agent.preactivation_penalty=0.1")) is None
+    assert population_key(compose_cfg("experiment=best", "agent.search_samples=8")) is None
     assert population_key(compose_cfg("experiment=best", "network.critic_layer_norm=true")) is None
 
 

@@ -77,6 +77,10 @@ ADDED_OFF = {
     "state.path_resolution": 0.1,
     "reward.terms.progress.clearance": 0.0,
     "agent.preactivation_penalty": 0.0,
+    "agent.search_samples": 0,
+    "agent.search_states": 64,
+    "agent.search_margin": 1.0,
+    "agent.search_weight": 5.0,
 }
 #: Keys that change what a run prints, logs or saves, not what it learns (resume is exact
 #: from any checkpoint step: tests/test_trainer.py).

@@ -147,6 +147,8 @@ def test_config_composes_sac_and_refuses_what_it_does_not_use() -> None:
         make_agent(compose_tiny("agent=sac", "agent.backend=manual"), OBS, ACT)
     with pytest.raises(ConfigError, match=r"^agent\.preactivation_penalty: SAC's log density"):
         make_agent(compose_tiny("agent=sac", "agent.preactivation_penalty=0.1"), OBS, ACT)
+    with pytest.raises(ConfigError, match=r"^agent\.search_samples: SAC's actor"):
+        make_agent(compose_tiny("agent=sac", "agent.search_samples=16"), OBS, ACT)
     # the population launcher runs SAC jobs one by one (no stacked SAC learner)
     assert population_key(cfg) is None
 

@@ -20,6 +20,7 @@ import torch
 
 from omniexp.agents.ddpg import DDPG, TD3
 from omniexp.agents.replay import Batch, ReplayBuffer
+from omniexp.agents.search import search_targets
 
 OBS, ACT = 3, 3
 #: Tolerance of the cross-backend comparisons (see the module docstring).
@@ -313,3 +314,119 @@ def test_replay_sample_is_the_stored_transitions() -> None:
             batch.terminated, np.array([float(ring[j][4]) for j in idx], dtype=np.float32)
         )
         assert batch.obs.flags.c_contiguous and batch.next_obs.flags.c_contiguous
+
+
+@pytest.mark.parametrize("cls", [DDPG, TD3])
+def test_search_target_manual_matches_autograd(cls: type[DDPG]) -> None:
+    ref, fast = pair(cls, search_samples=16, search_states=32, search_margin=0.0)
+    run_both(ref, fast, steps=7)  # the stats include search_loss / search_fraction on both
+    assert_same(ref, fast)
+    plain, _ = pair(cls)
+    run_both(plain, copy.deepcopy(plain), steps=7)
+    assert not torch.equal(plain.actor.net[0].weight, ref.actor.net[0].weight)
+
+
+class _TwoPeaks(torch.nn.Module):
+    """Q(s, a) = a low, narrow peak at a = +0.6 (where the actor starts) and a high one at
+    a = -0.7: gradient ascent from the actor's action stays on the low one. Its one
+    parameter (0, in no optimiser) lets the autograd critic loss run its backward."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.offset = torch.nn.Parameter(torch.zeros(()))
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        low = torch.exp(-((action - 0.6) ** 2).sum(1, keepdim=True) / 0.02)
+        high = 3.0 * torch.exp(-((action + 0.7) ** 2).sum(1, keepdim=True) / 0.5)
+        return low + high + 0.0 * obs[:, :1] + self.offset
+
+
+def test_search_targets_find_the_higher_peak_that_the_gradient_misses() -> None:
+    obs = torch.zeros(8, OBS)
+    at_low = torch.full((8, ACT), 0.6)
+    torch.manual_seed(0)
+    best, better, gap = search_targets([_TwoPeaks()], obs, at_low, samples=256, margin=1.0)
+    assert best.shape == (8, ACT) and better.shape == gap.shape == (8, 1)
+    assert torch.all(better == 1) and torch.all(gap > 1.0)
+    assert torch.all((best + 0.7).norm(dim=1) < 0.6)  # a candidate on the high peak
+    at_high = torch.full((8, ACT), -0.7)
+    best, better, gap = search_targets([_TwoPeaks()], obs, at_high, samples=256, margin=0.0)
+    assert torch.all(better == 0) and torch.all(gap == 0) and torch.equal(best, at_high)
+    # the min over critics rates a candidate: a second critic that dislikes the high peak
+    # leaves nothing better than the low one
+    flat = _Flat()
+    best, better, _ = search_targets([_TwoPeaks(), flat], obs, at_low, samples=256, margin=0.5)
+    assert torch.all(better == 0)
+
+
+class _Flat(torch.nn.Module):
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.ones(obs.shape[0], 1)
+
+
+class _PeaksKernel:
+    """A critic kernel whose forward and input gradient are :class:`_TwoPeaks`'s."""
+
+    def __init__(self, kernel: object, peaks: _TwoPeaks) -> None:
+        self.kernel, self.peaks = kernel, peaks
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self.x = x.detach().clone()
+        return self.peaks(x[:, :OBS], x[:, OBS:])
+
+    def backward(self, grad: torch.Tensor, params: bool = True, inputs: bool = False) -> None:
+        with torch.inference_mode(False), torch.enable_grad():
+            x = self.x.clone().requires_grad_(True)
+            (self.peaks(x[:, :OBS], x[:, OBS:]) * grad.clone()).sum().backward()
+        self.kernel.workspace(x.shape[0]).gin.copy_(x.grad)  # type: ignore[attr-defined]
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.kernel, name)
+
+
+@pytest.mark.parametrize("backend", ["manual", "autograd"])
+def test_the_search_term_moves_the_actor_to_the_critics_better_action(backend: str) -> None:
+    """A (practically) frozen critic with two peaks: the policy gradient alone keeps the
+    actor on the low peak it starts on; with the search term it moves to the high one."""
+    rng = np.random.default_rng(0)
+    batch = make_batch(rng, 64)
+    obs = torch.from_numpy(batch.obs)
+    ends = {}
+    for samples in (0, 64):
+        torch.manual_seed(0)
+        agent = TD3(
+            OBS,
+            ACT,
+            policy_delay=1,
+            actor_lr=1e-2,
+            critic_lr=1e-12,
+            n_critics=1,
+            backend=backend,
+            search_samples=samples,
+            search_states=64,
+        )
+        peaks = _TwoPeaks()
+        agent._critics = [peaks]  # the search and the autograd actor loss read this list
+        if backend == "manual":
+            agent._k_critics[0] = _PeaksKernel(agent._k_critics[0], peaks)
+        with torch.no_grad():
+            agent.actor.net[-2].weight.zero_()
+            agent.actor.net[-2].bias.fill_(float(np.arctanh(0.6)))
+        for _ in range(60):
+            stats = agent.update(batch)
+        assert ("search_fraction" in stats) == (samples > 0)
+        with torch.no_grad():
+            ends[samples] = agent.actor(obs).mean(0)
+    assert torch.allclose(ends[0], torch.full((ACT,), 0.6), atol=0.05)
+    assert torch.all(ends[64] < -0.3)
+
+
+def test_search_target_is_refused_outside_its_range() -> None:
+    for key, value, allowed in (
+        ("search_samples", 1, "0 \\(off\\) or >= 2"),
+        ("search_states", 0, ">= 1"),
+        ("search_margin", -0.5, ">= 0"),
+        ("search_weight", 0.0, "> 0"),
+    ):
+        with pytest.raises(ValueError, match=rf"^agent\.{key}: must be {allowed}"):
+            TD3(OBS, ACT, **{key: value})  # type: ignore[arg-type]

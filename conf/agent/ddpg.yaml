@@ -19,6 +19,14 @@ caps_sigma: 0.05
 # lambda * mean(u^2) in the actor loss, u the actor's output before its tanh: keeps the actor
 # out of the saturated tanh, where its gradient vanishes. 0: off (the paper).
 preactivation_penalty: 0.0
+# The critic's search as the actor's target (omniexp/agents/search.py): at each actor update
+# the first search_states states of the batch rate search_samples random actions with the
+# critics; where the best beats the actor's action by more than search_margin, the actor loss
+# adds search_weight * |mu(s) - a*|^2 / B. 0 samples: off (the paper).
+search_samples: 0
+search_states: 64
+search_margin: 1.0
+search_weight: 5.0
 batch_size: 64                 # M
 buffer_size: 10000             # |D|
 learning_starts: 500           # P, random-action steps before learning

@@ -30,6 +30,7 @@ from omniexp.agents.kernels import scalar
 from omniexp.agents.manual import FlatAdam, FlatParams, ManualStorage, MLPKernel
 from omniexp.agents.networks import Actor, Critic, GaussianActor
 from omniexp.agents.replay import Batch
+from omniexp.agents.search import search_targets
 
 BACKENDS = ("manual", "autograd")
 NETWORKS = ("actor", "actor_target", "critic", "critic_target")
@@ -138,6 +139,14 @@ class TD3:
             (B, act_dim) the actor's output before its tanh: keeps the actor out of the
             saturated tanh, where its gradient vanishes (0, default: off; not with CAPS
             terms, not in populations).
+        search_samples: M > 0 turns on the critic's search as the actor's target
+            (:func:`omniexp.agents.search.search_targets`): at each actor update the first
+            ``search_states`` states of the batch rate M random candidate actions with the
+            min of the online critics, and where the best beats the actor's action by more
+            than ``search_margin`` the actor loss adds ``search_weight * |mu(s) - a*|^2 / B``
+            (a* the best candidate, B the batch). Escapes the local maxima of Q in the action
+            that the deterministic policy gradient climbs. 0 (default): off, nothing drawn;
+            not in populations.
     """
 
     #: whether the trainer explores by sampling the policy (:meth:`sample_batch`, SAC)
@@ -168,7 +177,21 @@ class TD3:
         caps_sigma: float = 0.05,
         critic_layer_norm: bool = False,
         preactivation_penalty: float = 0.0,
+        search_samples: int = 0,
+        search_states: int = 64,
+        search_margin: float = 1.0,
+        search_weight: float = 5.0,
     ) -> None:
+        if search_samples != 0 and not search_samples >= 2:
+            raise ValueError(f"agent.search_samples: must be 0 (off) or >= 2, got {search_samples}")
+        if not search_states >= 1:
+            raise ValueError(f"agent.search_states: must be >= 1, got {search_states}")
+        if not search_margin >= 0:
+            raise ValueError(f"agent.search_margin: must be >= 0, got {search_margin}")
+        if not search_weight > 0:
+            raise ValueError(f"agent.search_weight: must be > 0, got {search_weight}")
+        self.search_samples, self.search_states = int(search_samples), int(search_states)
+        self.search_margin, self.search_weight = float(search_margin), float(search_weight)
         for key, value in (
             ("caps_temporal", caps_temporal),
             ("caps_spatial", caps_spatial),
@@ -465,6 +488,12 @@ class TD3:
             q = critic.forward(torch.cat((obs, action), 1, out=buf.xa))
             actor_loss = -_mean(q)  # = (-q.mean()).item(): negation is exact
             critic.backward(buf.neg_inv_b, params=False, inputs=True)
+            if self.search_samples:
+                pull, stats["search_loss"], stats["search_fraction"] = self._search_pull(
+                    obs, action
+                )
+                # d(weight |a - a*|^2 / B)/da = 2 weight (a - a*) / B on the searched rows
+                buf.grad_action[: pull.shape[0]].add_(pull, alpha=2.0 * self.search_weight / b)
             if self.smoothing:
                 grad, stats["caps_loss"] = self._caps_grad(out, buf.grad_action)
                 self._k_actor.backward(grad)
@@ -500,19 +529,31 @@ class TD3:
             if self.smoothing:
                 b = t["obs"].shape[0]
                 out = self.actor(self._caps_inputs(t))
-                actor_loss = -self._critics[0](t["obs"], out[:b]).mean()
+                action = out[:b]
+                actor_loss = -self._critics[0](t["obs"], action).mean()
                 caps = self._caps_terms(out, b)
                 loss = actor_loss + caps
                 stats["caps_loss"] = caps.item()
             elif self.preactivation_penalty:
                 assert isinstance(self.actor, Actor)  # TD3's, not SAC's (which refuses it)
                 u = self.actor.preactivation(t["obs"])
-                actor_loss = -self._critics[0](t["obs"], torch.tanh(u)).mean()
+                action = torch.tanh(u)
+                actor_loss = -self._critics[0](t["obs"], action).mean()
                 penalty = self.preactivation_penalty * (u**2).mean()
                 loss = actor_loss + penalty
                 stats["preactivation_loss"] = penalty.item()
             else:
-                actor_loss = loss = -self._critics[0](t["obs"], self.actor(t["obs"])).mean()
+                action = self.actor(t["obs"])
+                actor_loss = loss = -self._critics[0](t["obs"], action).mean()
+            if self.search_samples:
+                pull, stats["search_loss"], stats["search_fraction"] = self._search_pull(
+                    t["obs"], action
+                )
+                rows = pull.shape[0]
+                # pull = better * (a - a*): the target is a* where better, else a (no gradient)
+                target = action[:rows].detach() - pull
+                term = ((action[:rows] - target) ** 2).sum() / action.shape[0]
+                loss = loss + self.search_weight * term
             self.critic.requires_grad_(True)
             self._step(self.actor_opt, loss, "actor")
             stats["actor_loss"] = actor_loss.item()
@@ -569,6 +610,22 @@ class TD3:
             grad[k * b : (k + 1) * b] -= g
             k += 1
         return grad, loss
+
+    def _search_pull(
+        self, obs: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, float, float]:
+        """(pull, loss, fraction): ``better * (mu(s) - a*)`` (S, act_dim) on the batch's first
+        S = ``search_states`` rows, the search term's value and the fraction of the S states
+        where the critic's best candidate a* beats mu(s) by more than ``search_margin``."""
+        rows = min(self.search_states, obs.shape[0])
+        with torch.no_grad():
+            a = action[:rows].detach()
+            best, better, _ = search_targets(
+                self._critics, obs[:rows], a, self.search_samples, self.search_margin
+            )
+            pull = (a - best).mul_(better)
+        loss = self.search_weight * float((pull**2).sum()) / obs.shape[0]
+        return pull, loss, _mean(better)
 
     def _actor_due(self) -> bool:
         return self.updates % self.policy_delay == 0

@@ -71,6 +71,10 @@ class SAC(TD3):
         caps_sigma: float = 0.05,
         critic_layer_norm: bool = False,
         preactivation_penalty: float = 0.0,
+        search_samples: int = 0,
+        search_states: int = 64,
+        search_margin: float = 1.0,
+        search_weight: float = 5.0,
     ) -> None:
         if backend != "autograd":
             raise ValueError(
@@ -84,6 +88,11 @@ class SAC(TD3):
             raise ValueError(
                 "agent.preactivation_penalty: SAC's log density already penalises a saturated "
                 f"tanh; must be 0, got {preactivation_penalty}"
+            )
+        if search_samples:
+            raise ValueError(
+                "agent.search_samples: SAC's actor is trained on its own samples, not a "
+                f"deterministic target; must be 0, got {search_samples}"
             )
         if not (isinstance(ent_coef, int | float) and ent_coef > 0):
             raise ValueError(f"agent.ent_coef: must be > 0, got {ent_coef}")

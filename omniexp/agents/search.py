@@ -1,5 +1,6 @@
 """The critic's search over actions at a state: one step of policy improvement on a trained
-deterministic actor (TD3 / DDPG) by its own critic.
+deterministic actor (TD3 / DDPG) by its own critic, at act time (:class:`CriticSearch`) or as
+the actor's regression target in training (:func:`search_targets`).
 
 At a state with observation ``obs`` the search rates M + 1 candidate actions with the critic:
 the actor's greedy action, M/2 uniform in [-1, 1]^act_dim and M/2 Gaussian around the greedy
@@ -10,7 +11,7 @@ greedy action is a candidate: the chosen action is never rated below it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,38 @@ def critic_q(agent: Any) -> QFunction:
         return values.numpy()
 
     return q
+
+
+def search_targets(
+    critics: Sequence[Any], obs: Any, action: Any, samples: int, margin: float
+) -> tuple[Any, Any, Any]:
+    """The search of the module docstring at a batch of states, in torch (its RNG draws the
+    candidates: ``samples - samples // 2`` uniform, then ``samples // 2`` Gaussian offsets).
+
+    Args:
+        critics: Q networks ``net(obs, action) -> (S, 1)``; a candidate's value is their min.
+        obs: (S, obs_dim) states; action: (S, act_dim) the actor's actions there (detached).
+        samples: M random candidates per state (>= 2). margin: the gap to count as better.
+
+    Returns:
+        (best, better, gap): the best candidate (S, act_dim), whether its value exceeds the
+        actor's action's by more than ``margin`` (S, 1) float32 0/1, and that gap (S, 1) >= 0.
+    """
+    import torch
+
+    s, act_dim = action.shape
+    half = samples // 2
+    uniform = torch.rand(s, samples - half, act_dim).mul_(2.0).sub_(1.0)
+    local = (action[:, None] + SEARCH_STD * torch.randn(s, half, act_dim)).clamp_(-1.0, 1.0)
+    candidates = torch.cat((action[:, None], uniform, local), 1)  # (S, M + 1, act_dim)
+    flat_obs = obs[:, None].expand(s, samples + 1, obs.shape[1]).reshape(-1, obs.shape[1])
+    flat_actions = candidates.reshape(-1, act_dim)
+    values = torch.stack([net(flat_obs, flat_actions).reshape(s, -1) for net in critics])
+    values = values.amin(dim=0)  # (S, M + 1)
+    top, index = values.max(dim=1)
+    gap = (top - values[:, 0])[:, None]
+    best = candidates[torch.arange(s), index]
+    return best, (gap > margin).to(torch.float32), gap
 
 
 class CriticSearch:

@@ -71,6 +71,7 @@ def population_key(config: DictConfig) -> str | None:
     """Equal strings for sweep jobs that can train in one population; ``None`` for a job that
     runs alone: an agent other than DDPG / TD3, the autograd backend, CAPS terms
     (``agent.caps_temporal`` / ``caps_spatial`` > 0), ``agent.preactivation_penalty`` > 0,
+    ``agent.search_samples`` > 0,
     ``agent.n_step`` > 1,
     ``network.critic_layer_norm``,
     ``trainer.resume``, or a job already
@@ -87,8 +88,8 @@ def population_key(config: DictConfig) -> str | None:
         return None
     if agent.get("caps_temporal") or agent.get("caps_spatial"):
         return None
-    if agent.get("preactivation_penalty"):  # the stacked learner has no such term
-        return None
+    if agent.get("preactivation_penalty") or agent.get("search_samples"):
+        return None  # the stacked learner has no such terms
     if agent.get("n_step", 1) != 1:  # n-step returns: the single trainer's queues
         return None
     if (task.get("network") or {}).get("critic_layer_norm"):

@@ -72,6 +72,8 @@ def check_compatible(agents: Sequence[TD3]) -> None:
             raise ValueError("population: agent.caps_temporal / caps_spatial must be 0")
         if a.preactivation_penalty:
             raise ValueError("population: agent.preactivation_penalty must be 0")
+        if a.search_samples:
+            raise ValueError("population: agent.search_samples must be 0")
         for key in SHARED:
             if getattr(a, key) != getattr(first, key):
                 raise ValueError(f"population: members differ in agent.{key}")

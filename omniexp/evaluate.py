@@ -145,6 +145,30 @@ def load_policy(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, whic
     return actor_policy(load_actor(run_dir, cfg, obs_dim, act_dim, which))
 
 
+def load_policy_and_critic(
+    run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int, which: str
+) -> tuple[Policy, QFunction]:
+    """:func:`load_policy` and :func:`load_critic` with ``checkpoints/last.pt`` (replay buffer
+    and all) read once."""
+    from omniexp.agents.networks import actor_policy
+    from omniexp.agents.search import critic_q
+
+    if not (run_dir / "checkpoints" / "last.pt").is_file():  # a summary's actors.pt
+        q = load_critic(run_dir, cfg, obs_dim, act_dim)
+        return load_policy(run_dir, cfg, obs_dim, act_dim, which), q
+    agent, state = load_agent(run_dir, cfg, obs_dim, act_dim)
+    _refuse_stochastic(agent, run_dir)
+    return actor_policy(select_actor(agent, state, which, run_dir)), critic_q(agent)
+
+
+def _refuse_stochastic(agent: Any, run_dir: Path) -> None:
+    if agent.stochastic:
+        raise ConfigError(
+            f"{run_dir}: the critic's search needs a deterministic actor (TD3 / DDPG); the "
+            f"run trained {type(agent).__name__}"
+        )
+
+
 def load_critic(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int) -> QFunction:
     """The run's online critic (the min of TD3's twins) from ``checkpoints/last.pt``, else from
     the folder's :data:`ACTORS_FILE`; refused for a stochastic actor (SAC)."""
@@ -162,11 +186,7 @@ def load_critic(run_dir: Path, cfg: DictConfig, obs_dim: int, act_dim: int) -> Q
             )
         agent = make_agent(cfg, obs_dim, act_dim)
         agent.critic.load_state_dict(saved["critic"])
-    if agent.stochastic:
-        raise ConfigError(
-            f"{run_dir}: the critic's search needs a deterministic actor (TD3 / DDPG); the "
-            f"run trained {type(agent).__name__}"
-        )
+    _refuse_stochastic(agent, run_dir)
     return critic_q(agent)
 
 
@@ -426,12 +446,13 @@ def evaluate_run(
         which = policy_name or shipped_policy(run_dir, cfg)
         obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
         assert obs_shape is not None and act_shape is not None
-        policy = load_policy(run_dir, cfg, obs_shape[0], act_shape[0], which)
-        if critic_search is not None:
+        if critic_search is None:
+            policy = load_policy(run_dir, cfg, obs_shape[0], act_shape[0], which)
+        else:
             from omniexp.agents.search import CriticSearch, SearchPolicy
 
-            q = load_critic(run_dir, cfg, obs_shape[0], act_shape[0])
-            policy = SearchPolicy(policy, CriticSearch(q, act_shape[0], critic_search))
+            greedy, q = load_policy_and_critic(run_dir, cfg, obs_shape[0], act_shape[0], which)
+            policy = SearchPolicy(greedy, CriticSearch(q, act_shape[0], critic_search))
             which = f"{which}+critic_search{critic_search}"
     summary, rows = run_set(env, policy, tasks, tol)
     if draw is not None:

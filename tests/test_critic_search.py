@@ -93,3 +93,27 @@ def test_bad_critic_search_arguments_are_one_line_errors(
     assert main([str(run), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(message)
+
+
+def test_policy_and_critic_come_from_one_read_of_the_checkpoint(
+    run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``checkpoints/last.pt`` holds the replay buffer (~300 MB in a real run): the search
+    reads it once for the actor and the critic, which are those of the two loaders."""
+    import omniexp.train.checkpoint as checkpoint
+    from omniexp.evaluate import _load_config, load_critic, load_policy, load_policy_and_critic
+
+    cfg = _load_config(run)
+    state = checkpoint.load_checkpoint(run / "checkpoints" / "last.pt")
+    obs_dim, act = state["agent"]["actor"]["net.0.weight"].shape[1], 3
+    obs = np.linspace(-1, 1, obs_dim * 5, dtype=np.float32).reshape(5, obs_dim)
+    actions = np.zeros((5, act), dtype=np.float32)
+    greedy = load_policy(run, cfg, obs_dim, act, "last")(obs[0])
+    values = load_critic(run, cfg, obs_dim, act)(obs, actions)
+    reads: list[object] = []
+    real = checkpoint.load_checkpoint
+    monkeypatch.setattr(checkpoint, "load_checkpoint", lambda p: reads.append(p) or real(p))
+    policy, q = load_policy_and_critic(run, cfg, obs_dim, act, "last")
+    assert len(reads) == 1
+    assert np.array_equal(policy(obs[0]), greedy)
+    assert np.array_equal(q(obs, actions), values)

@@ -161,15 +161,14 @@ def run_foresight(
     module docstring)."""
     import torch
 
-    from omniexp.evaluate import load_critic, load_policy
+    from omniexp.evaluate import load_policy_and_critic
 
     torch.set_num_threads(1)
     cfg, env, tasks = run_draw(run_dir, episodes, seeds[0])
     for seed in seeds[1:]:
         tasks += run_draw(run_dir, episodes, seed)[2]
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
-    q = load_critic(run_dir, cfg, obs_dim, act_dim)
-    policy = load_policy(run_dir, cfg, obs_dim, act_dim, policy_name)
+    policy, q = load_policy_and_critic(run_dir, cfg, obs_dim, act_dim, policy_name)
     t = cfg.trainer
     tol = Tolerance(
         float(t.get("goal_position_tol", 0.02)), float(t.get("goal_orientation_tol_deg", 1.0))

@@ -295,7 +295,7 @@ ANY_POSE_A37 = [*ANY_POSE_A36, "state.sense_walls=true"]
 #: one 0.1-0.2 above it along successful episodes (report.foresight): the actor falls short
 #: of its critic in those rare states
 ANY_POSE_A39 = [*ANY_POSE_A27, "network.actor_hidden=[256,256]"]
-ANY_POSE_A40 = [*ANY_POSE_A27, "agent.search_samples=32"]
+ANY_POSE_A40 = [*ANY_POSE_A27, "agent.search_samples=32", "agent.search_states=32"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",

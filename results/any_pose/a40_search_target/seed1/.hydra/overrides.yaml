@@ -1,0 +1,6 @@
+- experiment=any_pose
+- agent.search_samples=32
+- agent.search_states=32
+- seed=1
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -1,0 +1,7 @@
+- experiment=any_pose
+- agent.preactivation_penalty=0.01
+- state.sense_walls=true
+- seed=1
+- trainer.progress=false
+- trainer.checkpoint_interval=100000
+- trainer.resume=true

@@ -617,6 +617,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.sb3 is not None:
                 raise ConfigError("--episodes-from: not with --sb3 (the model's goal env)")
             _load_config(args.episodes_from)
+        for run_dir in args.run_dirs:  # every folder readable before the table starts
+            _load_config(run_dir)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -641,7 +643,9 @@ def main(argv: list[str] | None = None) -> int:
             tmp.write_text(json.dumps(record, indent=1) + "\n")
             tmp.replace(path)
         except (ConfigError, CheckpointError, TaskError, OSError, ValueError) as exc:
-            print(f"error: {run_dir}: {str(exc).splitlines()[0]}", file=sys.stderr)
+            line = str(exc).splitlines()[0]
+            prefix = "" if line.startswith(str(run_dir)) else f"{run_dir}: "
+            print(f"error: {prefix}{line}", file=sys.stderr)
             return 2
         summary = record["summary"]
         summaries.append(summary)

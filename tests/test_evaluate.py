@@ -114,6 +114,22 @@ def test_bad_arguments_are_one_line_errors(
     assert len(err) == 1 and message in err[0]
 
 
+def test_a_missing_run_folder_is_one_line_before_anything_is_evaluated(
+    run: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A run folder that is not one stops the command before the table starts and before the
+    good folders are evaluated: one error line naming it once, nothing written."""
+    run_dir, _ = run
+    before = sorted(p.name for p in run_dir.iterdir())
+    missing = tmp_path / "no_such_run"
+    assert main([str(run_dir), str(missing), "--episodes", "2"]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    expected = f"error: {missing}: no resolved_config.yaml (a run folder or a config YAML)"
+    assert err.strip() == expected
+    assert sorted(p.name for p in run_dir.iterdir()) == before
+
+
 def test_episodes_from_another_run_are_its_test_set_in_its_env(
     run: tuple[Path, dict], tmp_path: Path
 ) -> None:

@@ -1,0 +1,70 @@
+"""``python -m omniexp.report.unsafe``: where a policy's episodes end in a collision or off
+the map, and how wide the passage there is."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_report_stalls import ANY_POSE
+from test_trainer import run_tiny
+
+from omniexp.evaluate import main as evaluate
+from omniexp.report import unsafe
+
+SIZE = (10.0, 10.0)
+
+
+def test_an_exit_passage_is_the_gap_between_the_nearest_obstacle_and_the_edge_left() -> None:
+    obstacles = np.array([[3.0, 1.0, 0.6], [8.0, 8.0, 1.0]])
+    bottom = unsafe.EDGES.index("bottom")
+    # the robot left by the bottom edge under the first obstacle: 1.0 - 0.6 = 0.4 m
+    xy = np.array([3.0, 0.1])
+    assert unsafe.exit_passage(obstacles, xy, bottom, SIZE) == pytest.approx(0.4)
+    top = unsafe.EDGES.index("top")
+    assert unsafe.exit_passage(obstacles, np.array([8.0, 9.9]), top, SIZE) == pytest.approx(1.0)
+    assert unsafe.exit_passage(np.zeros((0, 3)), xy, bottom, SIZE) == float("inf")
+
+
+def test_a_collision_passage_is_the_gap_from_the_obstacle_hit_to_the_nearest_surface() -> None:
+    obstacles = np.array([[2.0, 5.0, 1.0], [4.2, 5.0, 1.0], [9.0, 9.0, 0.5]])
+    # hit the first obstacle from the right: the second is 0.2 m away, the left edge 1.0 m
+    assert unsafe.collision_passage(obstacles, np.array([3.05, 5.0]), SIZE) == pytest.approx(0.2)
+    alone = obstacles[:1]
+    assert unsafe.collision_passage(alone, np.array([3.05, 5.0]), SIZE) == pytest.approx(1.0)
+
+
+def test_a_squeeze_is_beside_an_obstacle_in_a_narrow_passage() -> None:
+    end = unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.3, 0.4, 0.25)
+    assert end.squeeze
+    assert not unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.8, 0.4, 0.25).squeeze
+    assert not unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.3, 1.5, 0.25).squeeze
+    line = unsafe.summary([end], 1, 20)
+    assert line.startswith("1 unsafe ends in 20 episodes of 1 runs: 0 collisions")
+    assert "1 exits (1 squeezes, 0 of them narrower than the robot)" in line
+    assert unsafe.summary([], 2, 40) == "no unsafe ends in 40 episodes of 2 runs"
+
+
+def test_cli_finds_the_unsafe_ends_omniexp_evaluate_counts(tmp_path: Path, capsys) -> None:
+    """The episodes the table lists, draw by draw, are the ones the run's evaluation on the
+    same draws ends in a collision or off the map, with their kinds."""
+    run = tmp_path / "run"
+    run_tiny(run, *ANY_POSE)
+    expected = {}
+    for seed in (2, 7):
+        out = tmp_path / f"evaluation_{seed}.json"
+        args = ["--policy", "last_target", "--episodes", "30", "--seed", str(seed)]
+        assert evaluate([str(run), *args, "--out", str(out)]) == 0
+        for i, e in enumerate(json.loads(out.read_text())["episodes"]):
+            if e["collision"] or e["out_of_map"]:
+                expected[(str(seed), i)] = "collision" if e["collision"] else "exit"
+    capsys.readouterr()
+    assert expected, "a barely trained policy ends some episodes unsafe"
+    assert unsafe.main([str(run), "--episodes", "30", "--seed", "2", "7"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:-1]]
+    assert {(r[1], int(r[2])): r[4].split()[0] for r in rows} == expected
+    assert lines[-1].startswith(f"{len(expected)} unsafe ends in 60 episodes of 1 runs")
+    assert unsafe.main([str(run), "--episodes", "0"]) == 2

@@ -1,8 +1,10 @@
 """A run's env and the episodes of a draw, as the diagnostics (``report.stalls``,
-``report.saturation``) drive its policy on them."""
+``report.saturation``, ``report.foresight``, ``report.unsafe``) drive its policy on them, and
+their shared command-line options."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -32,3 +34,26 @@ def run_draw(
         "test",
     )
     return cfg, env, tasks
+
+
+def add_draw_options(
+    parser: argparse.ArgumentParser, episodes: int | None = None, several: bool = False
+) -> None:
+    """``--policy`` (default ``last_target``), ``--episodes`` (default ``episodes``, None: the
+    test set's) and ``--seed``: the draw (default the test set's); ``several``: one or more
+    draws, ``args.seed`` a list (``[None]`` by default)."""
+    parser.add_argument("--policy", default="last_target", help="last | last_target | best")
+    default = "the test set's" if episodes is None else str(episodes)
+    parser.add_argument("--episodes", type=int, default=episodes, help=f"per draw ({default})")
+    if several:
+        parser.add_argument(
+            "--seed", type=int, nargs="+", default=[None], help="draw seeds (the test set's)"
+        )
+    else:
+        parser.add_argument("--seed", type=int, default=None, help="draw seed (the test set's)")
+
+
+def check_episodes(episodes: int | None) -> None:
+    """ReportError unless ``--episodes`` is unset or >= 1."""
+    if episodes is not None and episodes < 1:
+        raise ReportError(f"--episodes: must be >= 1, got {episodes}")

@@ -44,7 +44,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
-from omniexp.report.draw import run_draw
+from omniexp.report.draw import add_draw_options, check_episodes, run_draw
 from omniexp.report.load import ReportError, run_folders
 from omniexp.train.protocol import Tolerance, episode_row
 
@@ -206,17 +206,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Whether the critic foresees the actor's collisions and exits.",
     )
     parser.add_argument("paths", nargs="+", help="run folders or summaries (with the critic)")
-    parser.add_argument("--policy", default="last_target", help="last | last_target | best")
-    parser.add_argument("--episodes", type=int, default=None, help="episodes (the test set's)")
-    parser.add_argument(
-        "--seed", type=int, nargs="+", default=[None], help="draw seeds, pooled (the test set's)"
-    )
+    add_draw_options(parser, several=True)
     parser.add_argument("--steps", type=int, default=10, help="steps before an unsafe end (10)")
     parser.add_argument("--samples", type=int, default=1024, help="search candidates (1024)")
     parser.add_argument("--out", type=Path, default=None, help="also write the rows as JSON")
     args = parser.parse_args(argv)
     try:
-        for key in ("episodes", "steps", "samples"):
+        check_episodes(args.episodes)
+        for key in ("steps", "samples"):
             value = getattr(args, key)
             if value is not None and value < (2 if key == "samples" else 1):
                 low = 2 if key == "samples" else 1

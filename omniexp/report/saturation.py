@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from omniexp.errors import USER_ERRORS
-from omniexp.report.draw import run_draw
+from omniexp.report.draw import add_draw_options, check_episodes, run_draw
 from omniexp.report.load import ReportError, run_folders
 
 SATURATED = 3.0  # |u| beyond which tanh'(u) < 0.01
@@ -129,13 +129,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "how much of its critic's gradient passes there.",
     )
     parser.add_argument("paths", nargs="+", help="run folders or folders holding them")
-    parser.add_argument("--policy", default="last_target", help="best | last | last_target")
-    parser.add_argument("--episodes", type=int, default=30, help="episodes driven per run")
-    parser.add_argument("--seed", type=int, help="the draw (default: the run's test set)")
+    add_draw_options(parser, episodes=30)
     args = parser.parse_args(argv)
     try:
-        if args.episodes < 1:
-            raise ReportError(f"--episodes: must be >= 1, got {args.episodes}")
+        check_episodes(args.episodes)
         run_dirs = run_folders(args.paths)
         rows = [(d, run_saturation(d, args.policy, args.episodes, args.seed)) for d in run_dirs]
     except (ReportError, *USER_ERRORS) as exc:

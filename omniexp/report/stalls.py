@@ -44,7 +44,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
-from omniexp.report.draw import run_draw
+from omniexp.report.draw import add_draw_options, check_episodes, run_draw
 from omniexp.report.load import ReportError, run_folders
 
 STILL_WINDOW, STILL_DISTANCE = 50, 0.05  # [steps], [m]
@@ -271,9 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="python -m omniexp.report.stalls", description="Where and why a policy stalls."
     )
     parser.add_argument("paths", nargs="+", help="run folders")
-    parser.add_argument("--policy", default="last_target", help="last | last_target | best")
-    parser.add_argument("--episodes", type=int, default=None, help="episodes (the test set's)")
-    parser.add_argument("--seed", type=int, default=None, help="draw seed (the test set's)")
+    add_draw_options(parser)
     parser.add_argument("--draw", type=Path, default=None, help="value map PNGs here")
     parser.add_argument(
         "--training", action="store_true", help="stalled training episodes (from tb/)"
@@ -281,8 +279,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--parts", type=int, default=4, help="stretches of the budget (4)")
     args = parser.parse_args(argv)
     try:
-        if args.episodes is not None and args.episodes < 1:
-            raise ReportError(f"--episodes: must be >= 1, got {args.episodes}")
+        check_episodes(args.episodes)
         if args.parts < 1:
             raise ReportError(f"--parts: must be >= 1, got {args.parts}")
         run_dirs = run_folders(args.paths)

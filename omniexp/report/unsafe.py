@@ -33,7 +33,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
-from omniexp.report.draw import run_draw
+from omniexp.report.draw import add_draw_options, check_episodes, run_draw
 from omniexp.report.load import ReportError, run_folders
 
 EDGES = ("left", "right", "bottom", "top")
@@ -177,15 +177,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Where a policy's episodes end unsafe, and whether a passage was the cause.",
     )
     parser.add_argument("paths", nargs="+", help="run folders")
-    parser.add_argument("--policy", default="last_target", help="last | last_target | best")
-    parser.add_argument("--episodes", type=int, default=None, help="episodes (the test set's)")
-    parser.add_argument(
-        "--seed", type=int, nargs="+", default=[None], help="draw seeds (the test set's)"
-    )
+    add_draw_options(parser, several=True)
     args = parser.parse_args(argv)
     try:
-        if args.episodes is not None and args.episodes < 1:
-            raise ReportError(f"--episodes: must be >= 1, got {args.episodes}")
+        check_episodes(args.episodes)
         run_dirs = run_folders(args.paths)
         rows, total = [], 0
         for d in run_dirs:

@@ -31,9 +31,10 @@ def test_an_exit_passage_is_the_gap_between_the_nearest_obstacle_and_the_edge_le
 def test_a_collision_passage_is_the_gap_from_the_obstacle_hit_to_the_nearest_surface() -> None:
     obstacles = np.array([[2.0, 5.0, 1.0], [4.2, 5.0, 1.0], [9.0, 9.0, 0.5]])
     # hit the first obstacle from the right: the second is 0.2 m away, the left edge 1.0 m
-    assert unsafe.collision_passage(obstacles, np.array([3.05, 5.0]), SIZE) == pytest.approx(0.2)
-    alone = obstacles[:1]
-    assert unsafe.collision_passage(alone, np.array([3.05, 5.0]), SIZE) == pytest.approx(1.0)
+    gap, between = unsafe.collision_passage(obstacles, np.array([3.05, 5.0]), SIZE)
+    assert gap == pytest.approx(0.2) and between == "obstacle"
+    gap, between = unsafe.collision_passage(obstacles[:1], np.array([3.05, 5.0]), SIZE)
+    assert gap == pytest.approx(1.0) and between == "edge"
 
 
 def test_a_squeeze_is_beside_an_obstacle_in_a_narrow_passage() -> None:
@@ -43,7 +44,7 @@ def test_a_squeeze_is_beside_an_obstacle_in_a_narrow_passage() -> None:
     assert not unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.3, 1.5, 0.25).squeeze
     line = unsafe.summary([end], 1, 20)
     assert line.startswith("1 unsafe ends in 20 episodes of 1 runs: 0 collisions")
-    assert "1 exits (1 squeezes, 0 of them narrower than the robot)" in line
+    assert "1 exits (1 squeezes, 0 of them narrower than the robot, 1 bounded by the edge)" in line
     assert unsafe.summary([], 2, 40) == "no unsafe ends in 40 episodes of 2 runs"
 
 
@@ -66,5 +67,7 @@ def test_cli_finds_the_unsafe_ends_omniexp_evaluate_counts(tmp_path: Path, capsy
     lines = capsys.readouterr().out.splitlines()
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:-1]]
     assert {(r[1], int(r[2])): r[4].split()[0] for r in rows} == expected
+    assert all(r[8] in ("edge", "obstacle") for r in rows)
+    assert all(r[8] == "edge" for r in rows if r[4].startswith("exit"))
     assert lines[-1].startswith(f"{len(expected)} unsafe ends in 60 episodes of 1 runs")
     assert unsafe.main([str(run), "--episodes", "0"]) == 2

@@ -12,7 +12,9 @@ in a collision or off the map, the table gives:
 * ``passage``: the width [m] of the gap the robot was in, surface to surface: for an exit,
   between that nearest obstacle and the edge the robot left; for a collision, between the
   obstacle hit and the nearest other surface (another obstacle or an edge of the map).
-  The robot is ``2 * body_radius`` across.
+  The robot is ``2 * body_radius`` across;
+* ``between``: what bounds the passage on the far side, ``edge`` or ``obstacle`` (the policy
+  senses obstacles; the edge only with ``state.sense_walls``).
 
 The last line counts the unsafe ends by kind and says how many were *squeezes*: beside an
 obstacle (clearance < :data:`BESIDE` m) in a passage narrower than :data:`NARROW` m, and how
@@ -54,6 +56,7 @@ class UnsafeEnd:
     clearance: float
     passage: float
     robot_diameter: float
+    between: str = "edge"  # what bounds the passage: "edge" | "obstacle"
 
     @property
     def squeeze(self) -> bool:
@@ -81,16 +84,20 @@ def exit_passage(
     return float(edge_gaps(x, y, *size)[edge] - r)
 
 
-def collision_passage(obstacles: np.ndarray, xy: np.ndarray, size: tuple[float, float]) -> float:
+def collision_passage(
+    obstacles: np.ndarray, xy: np.ndarray, size: tuple[float, float]
+) -> tuple[float, str]:
     """The gap [m] between the obstacle nearest to xy (the one hit) and the nearest other
-    surface: another obstacle or an edge of the map."""
+    surface, and which that is: ``edge`` (of the map) or ``obstacle``."""
     k = int(np.argmin(surface_gaps(obstacles, xy)))
     x, y, r = obstacles[k]
     others = np.delete(obstacles, k, axis=0)
-    gaps = [float(edge_gaps(x, y, *size).min() - r)]
+    gap, between = float(edge_gaps(x, y, *size).min() - r), "edge"
     if len(others):
-        gaps.append(float(surface_gaps(others, np.array([x, y])).min() - r))
-    return min(gaps)
+        to_other = float(surface_gaps(others, np.array([x, y])).min() - r)
+        if to_other < gap:
+            gap, between = to_other, "obstacle"
+    return gap, between
 
 
 def find_unsafe(
@@ -111,11 +118,12 @@ def find_unsafe(
         gaps = surface_gaps(obstacles, xy) - radius
         clearance = float(gaps.min()) if len(gaps) else float("inf")
         if m["collision"]:
-            kind, edge, passage = "collision", None, collision_passage(obstacles, xy, size)
+            kind, edge = "collision", None
+            passage, between = collision_passage(obstacles, xy, size)
         else:
             side = int(np.argmin(edge_gaps(float(xy[0]), float(xy[1]), *size)))
             kind, edge = "exit", EDGES[side]
-            passage = exit_passage(obstacles, xy, side, size)
+            passage, between = exit_passage(obstacles, xy, side, size), "edge"
         out.append(
             UnsafeEnd(
                 seed=seed,
@@ -127,6 +135,7 @@ def find_unsafe(
                 clearance=clearance,
                 passage=passage,
                 robot_diameter=2 * radius,
+                between=between,
             )
         )
     return out
@@ -158,9 +167,10 @@ def summary(ends: Sequence[UnsafeEnd], runs: int, episodes: int) -> str:
         of_kind = [e for e in ends if e.kind == kind]
         squeezes = [e for e in of_kind if e.squeeze]
         tight = sum(e.passage < e.robot_diameter for e in squeezes)
+        edge = sum(e.between == "edge" for e in squeezes)
         parts.append(
             f"{len(of_kind)} {kind}s ({len(squeezes)} squeezes, {tight} of them narrower "
-            "than the robot)"
+            f"than the robot, {edge} bounded by the edge)"
         )
     widths = np.array([e.passage for e in ends if e.squeeze])
     median = f"; squeeze passage median {np.median(widths):.2f} m" if len(widths) else ""
@@ -191,14 +201,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ReportError, *USER_ERRORS) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print("| run | draw | episode | layout | kind | step | clearance [m] | passage [m] |")
-    print("|---|---:|---:|---:|---|---:|---:|---:|")
+    print("| run | draw | episode | layout | kind | step | clearance [m] | passage [m] | between |")
+    print("|---|---:|---:|---:|---|---:|---:|---:|---|")
     for d, e in rows:
         kind = e.kind if e.edge is None else f"exit ({e.edge})"
         draw = "test set" if e.seed is None else str(e.seed)
         print(
             f"| {d} | {draw} | {e.episode} | {e.layout_seed} | {kind} | {e.step} | "
-            f"{e.clearance:.2f} | {e.passage:.2f} |"
+            f"{e.clearance:.2f} | {e.passage:.2f} | {e.between} |"
         )
     print(summary([e for _, e in rows], len(run_dirs), total))
     return 0

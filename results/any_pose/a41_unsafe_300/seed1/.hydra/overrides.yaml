@@ -1,0 +1,6 @@
+- experiment=any_pose
+- reward.r1=-300
+- reward.r2=-300
+- seed=1
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -63,8 +63,10 @@ parts of a model file when loading it: evaluate only models you trust.
 Per run it writes ``evaluation.json`` (``evaluation_reference.json`` for the controller, so
 the two never overwrite each other; or ``--out``, a file for one run or a folder for several):
 ``summary`` (the keys of the ``test_*`` figures without the prefix) and ``episodes`` (one row
-each). It prints a table row per run and a last line with the mean over runs (runs, e.g.
-seeds, are the unit of statistics).
+each). A default file is replaced only by an evaluation of the same episodes; another draw
+(e.g. another ``--seed``) is refused with a one-line error and needs ``--out``. It prints a
+table row per run and a last line with the mean over runs (runs, e.g. seeds, are the unit of
+statistics).
 """
 
 from __future__ import annotations
@@ -531,6 +533,31 @@ def _out_path(
     return out
 
 
+#: What makes two evaluation records the same episodes.
+TASK_KEYS = ("layout_seed", "start", "target")
+
+
+def _keep_other_draw(path: Path, record: dict[str, Any]) -> None:
+    """ConfigError if the default output ``path`` holds an evaluation of other episodes (e.g.
+    another ``--seed``): re-running the same evaluation replaces it, another draw needs
+    ``--out``."""
+    if not path.is_file():
+        return
+    old: Any = None
+    try:
+        old = json.loads(path.read_text())
+        same = [[e[k] for k in TASK_KEYS] for e in old["episodes"]] == [
+            [e[k] for k in TASK_KEYS] for e in record["episodes"]
+        ]
+    except (ValueError, KeyError, TypeError):
+        same = False
+    if not same:
+        seed = old.get("seed") if isinstance(old, dict) else None
+        raise ConfigError(
+            f"{path} holds an evaluation of other episodes (seed {seed}); pass --out to keep both"
+        )
+
+
 def _cell(value: float) -> str:
     return f"{value:.4g}" if math.isfinite(value) else "-"
 
@@ -639,6 +666,8 @@ def main(argv: list[str] | None = None) -> int:
                 run_dir, args.out, several, args.controller, record.get("model"),
                 args.episodes_from, args.paper_episode, args.critic_search,
             )  # fmt: skip
+            if args.out is None:
+                _keep_other_draw(path, record)
             tmp = path.with_name(f".{path.name}.tmp")
             tmp.write_text(json.dumps(record, indent=1) + "\n")
             tmp.replace(path)

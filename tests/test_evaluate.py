@@ -25,6 +25,12 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     return run_dir, metrics
 
 
+def _without_evaluations(run_dir: Path) -> None:
+    """Remove the default evaluation files earlier tests wrote into the shared run folder."""
+    for path in run_dir.glob("evaluation*.json"):
+        path.unlink()
+
+
 def test_reproduces_the_runs_own_test_figures(
     run: tuple[Path, dict], capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -66,6 +72,7 @@ def test_the_reference_controller_runs_the_same_episodes_into_its_own_file(
     run: tuple[Path, dict],
 ) -> None:
     run_dir, _ = run
+    _without_evaluations(run_dir)  # another test's evaluation.json holds other episodes
     assert main([str(run_dir), "--episodes", "6"]) == 0
     assert main([str(run_dir), "--episodes", "6", "--controller", "reference"]) == 0
     policy = json.loads((run_dir / "evaluation.json").read_text())
@@ -128,6 +135,26 @@ def test_a_missing_run_folder_is_one_line_before_anything_is_evaluated(
     expected = f"error: {missing}: no resolved_config.yaml (a run folder or a config YAML)"
     assert err.strip() == expected
     assert sorted(p.name for p in run_dir.iterdir()) == before
+
+
+def test_another_draw_never_replaces_the_default_evaluation_file(
+    run: tuple[Path, dict], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The same evaluation again replaces evaluation.json; an evaluation of other episodes
+    (another --seed) is refused with one line and leaves the file as it was."""
+    run_dir, _ = run
+    _without_evaluations(run_dir)
+    args = [str(run_dir), "--episodes", "2", "--layouts", "500:502"]
+    assert main([*args, "--seed", "3"]) == 0
+    first = (run_dir / "evaluation.json").read_bytes()
+    assert main([*args, "--seed", "3"]) == 0
+    assert (run_dir / "evaluation.json").read_bytes() == first
+    capsys.readouterr()
+    assert main([*args, "--seed", "4"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds an evaluation of other episodes (seed 3)" in err[0]
+    assert "--out" in err[0]
+    assert (run_dir / "evaluation.json").read_bytes() == first
 
 
 def test_episodes_from_another_run_are_its_test_set_in_its_env(

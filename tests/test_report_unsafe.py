@@ -71,3 +71,19 @@ def test_cli_finds_the_unsafe_ends_omniexp_evaluate_counts(tmp_path: Path, capsy
     assert all(r[8] == "edge" for r in rows if r[4].startswith("exit"))
     assert lines[-1].startswith(f"{len(expected)} unsafe ends in 60 episodes of 1 runs")
     assert unsafe.main([str(run), "--episodes", "0"]) == 2
+
+
+@pytest.mark.parametrize("module", ["unsafe", "stalls", "saturation", "foresight"])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [(["--episodes", "0"], "error: --episodes: must be >= 1, got 0"),
+     (["--seed", "-3"], "error: --seed: must be >= 0, got -3")],
+)  # fmt: skip
+def test_the_diagnostics_refuse_a_bad_draw_in_one_line(
+    module: str, args: list[str], message: str, tmp_path: Path, capsys
+) -> None:
+    import importlib
+
+    main = importlib.import_module(f"omniexp.report.{module}").main
+    assert main([str(tmp_path), *args]) == 2
+    assert capsys.readouterr().err.strip() == message

@@ -53,7 +53,11 @@ def add_draw_options(
         parser.add_argument("--seed", type=int, default=None, help="draw seed (the test set's)")
 
 
-def check_episodes(episodes: int | None) -> None:
-    """ReportError unless ``--episodes`` is unset or >= 1."""
-    if episodes is not None and episodes < 1:
-        raise ReportError(f"--episodes: must be >= 1, got {episodes}")
+def check_draw_options(args: argparse.Namespace) -> None:
+    """ReportError unless ``--episodes`` is unset or >= 1 and every ``--seed`` unset or >= 0."""
+    if args.episodes is not None and args.episodes < 1:
+        raise ReportError(f"--episodes: must be >= 1, got {args.episodes}")
+    seeds = args.seed if isinstance(args.seed, list) else [args.seed]
+    for seed in seeds:
+        if seed is not None and seed < 0:
+            raise ReportError(f"--seed: must be >= 0, got {seed}")

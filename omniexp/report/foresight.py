@@ -44,7 +44,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
-from omniexp.report.draw import add_draw_options, check_episodes, run_draw
+from omniexp.report.draw import add_draw_options, check_draw_options, run_draw
 from omniexp.report.load import ReportError, run_folders
 from omniexp.train.protocol import Tolerance, episode_row
 
@@ -212,7 +212,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="also write the rows as JSON")
     args = parser.parse_args(argv)
     try:
-        check_episodes(args.episodes)
+        check_draw_options(args)
         for key in ("steps", "samples"):
             value = getattr(args, key)
             if value is not None and value < (2 if key == "samples" else 1):

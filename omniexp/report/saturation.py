@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from omniexp.errors import USER_ERRORS
-from omniexp.report.draw import add_draw_options, check_episodes, run_draw
+from omniexp.report.draw import add_draw_options, check_draw_options, run_draw
 from omniexp.report.load import ReportError, run_folders
 
 SATURATED = 3.0  # |u| beyond which tanh'(u) < 0.01
@@ -132,7 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_draw_options(parser, episodes=30)
     args = parser.parse_args(argv)
     try:
-        check_episodes(args.episodes)
+        check_draw_options(args)
         run_dirs = run_folders(args.paths)
         rows = [(d, run_saturation(d, args.policy, args.episodes, args.seed)) for d in run_dirs]
     except (ReportError, *USER_ERRORS) as exc:

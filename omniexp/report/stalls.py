@@ -44,7 +44,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
-from omniexp.report.draw import add_draw_options, check_episodes, run_draw
+from omniexp.report.draw import add_draw_options, check_draw_options, run_draw
 from omniexp.report.load import ReportError, run_folders
 
 STILL_WINDOW, STILL_DISTANCE = 50, 0.05  # [steps], [m]
@@ -279,7 +279,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--parts", type=int, default=4, help="stretches of the budget (4)")
     args = parser.parse_args(argv)
     try:
-        check_episodes(args.episodes)
+        check_draw_options(args)
         if args.parts < 1:
             raise ReportError(f"--parts: must be >= 1, got {args.parts}")
         run_dirs = run_folders(args.paths)

@@ -35,7 +35,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy, run_episode
 from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
-from omniexp.report.draw import add_draw_options, check_episodes, run_draw
+from omniexp.report.draw import add_draw_options, check_draw_options, run_draw
 from omniexp.report.load import ReportError, run_folders
 
 EDGES = ("left", "right", "bottom", "top")
@@ -190,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_draw_options(parser, several=True)
     args = parser.parse_args(argv)
     try:
-        check_episodes(args.episodes)
+        check_draw_options(args)
         run_dirs = run_folders(args.paths)
         rows, total = [], 0
         for d in run_dirs:

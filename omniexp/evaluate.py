@@ -75,6 +75,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -395,13 +396,16 @@ def evaluate_run(
     draw: Path | None = None,
     paper_episode: bool = False,
     critic_search: int | None = None,
+    before: Callable[[str | None, list[dict[str, Any]]], None] | None = None,
 ) -> dict[str, Any]:
     """One run's evaluation record: what was evaluated on which episodes, the summary and
     the episodes. ``sb3``: that SB3 model on ``run_dir``'s episodes (a run folder or a
     config YAML); a peer folder's own model without. ``episodes_from``: the episodes of that
     run folder or config instead (:func:`with_episodes_of`). ``paper_episode``: only the
     config's fixed episode (``env.configured_task``). ``critic_search``: act with the critic's
-    search over that many random candidates (:class:`~omniexp.agents.search.SearchPolicy`)."""
+    search over that many random candidates (:class:`~omniexp.agents.search.SearchPolicy`).
+    ``before(model, tasks)``: called with the SB3 model path (or None) and the episodes'
+    tasks once they are drawn and before any is run, e.g. to refuse an output file."""
     cfg = _load_config(run_dir)
     if episodes_from is not None:
         cfg = with_episodes_of(cfg, _load_config(episodes_from))
@@ -423,6 +427,8 @@ def evaluate_run(
         tasks = episode_set(
             env.task_distribution, env.configured_task, draw_seed, count, "test", layouts
         )
+    if before is not None:
+        before(str(sb3) if sb3 is not None else None, [task.to_dict() for task in tasks])
     tol = Tolerance(
         float(t.get("goal_position_tol", 0.02)), float(t.get("goal_orientation_tol_deg", 1.0))
     )
@@ -537,17 +543,17 @@ def _out_path(
 TASK_KEYS = ("layout_seed", "start", "target")
 
 
-def _keep_other_draw(path: Path, record: dict[str, Any]) -> None:
-    """ConfigError if the default output ``path`` holds an evaluation of other episodes (e.g.
-    another ``--seed``): re-running the same evaluation replaces it, another draw needs
-    ``--out``."""
+def _keep_other_draw(path: Path, tasks: list[dict[str, Any]]) -> None:
+    """ConfigError if the default output ``path`` holds an evaluation of episodes other than
+    ``tasks`` (e.g. another ``--seed``): re-running the same evaluation replaces it, another
+    draw needs ``--out``."""
     if not path.is_file():
         return
     old: Any = None
     try:
         old = json.loads(path.read_text())
         same = [[e[k] for k in TASK_KEYS] for e in old["episodes"]] == [
-            [e[k] for k in TASK_KEYS] for e in record["episodes"]
+            [e[k] for k in TASK_KEYS] for e in tasks
         ]
     except (ValueError, KeyError, TypeError):
         same = False
@@ -657,17 +663,24 @@ def main(argv: list[str] | None = None) -> int:
     print("|---" * (len(COLUMNS) + 2) + "|")
     several = len(args.run_dirs) > 1
     for run_dir in args.run_dirs:
+
+        def out_path(model: str | None, run_dir: Path = run_dir) -> Path:
+            return _out_path(
+                run_dir, args.out, several, args.controller, model,
+                args.episodes_from, args.paper_episode, args.critic_search,
+            )  # fmt: skip
+
+        def keep(model: str | None, tasks: list[dict[str, Any]]) -> None:
+            if args.out is None:  # refused before the episodes are run
+                _keep_other_draw(out_path(model), tasks)
+
         try:
             record = evaluate_run(
                 run_dir, args.policy, args.episodes, layouts, args.seed, args.controller,
                 args.sb3, args.episodes_from, draw, args.paper_episode, args.critic_search,
+                keep,
             )  # fmt: skip
-            path = _out_path(
-                run_dir, args.out, several, args.controller, record.get("model"),
-                args.episodes_from, args.paper_episode, args.critic_search,
-            )  # fmt: skip
-            if args.out is None:
-                _keep_other_draw(path, record)
+            path = out_path(record.get("model"))
             tmp = path.with_name(f".{path.name}.tmp")
             tmp.write_text(json.dumps(record, indent=1) + "\n")
             tmp.replace(path)

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 from test_trainer import run_tiny
 
+from omniexp import evaluate
 from omniexp.env.tasks import LAYOUT_SEEDS
 from omniexp.evaluate import main
 from omniexp.train.protocol import SUMMARY_KEYS
@@ -138,10 +139,11 @@ def test_a_missing_run_folder_is_one_line_before_anything_is_evaluated(
 
 
 def test_another_draw_never_replaces_the_default_evaluation_file(
-    run: tuple[Path, dict], capsys: pytest.CaptureFixture[str]
+    run: tuple[Path, dict], capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The same evaluation again replaces evaluation.json; an evaluation of other episodes
-    (another --seed) is refused with one line and leaves the file as it was."""
+    (another --seed) is refused with one line, before any episode is run, and leaves the
+    file as it was."""
     run_dir, _ = run
     _without_evaluations(run_dir)
     args = [str(run_dir), "--episodes", "2", "--layouts", "500:502"]
@@ -150,6 +152,11 @@ def test_another_draw_never_replaces_the_default_evaluation_file(
     assert main([*args, "--seed", "3"]) == 0
     assert (run_dir / "evaluation.json").read_bytes() == first
     capsys.readouterr()
+
+    def no_episodes(*_: object) -> None:
+        raise AssertionError("episodes were run before the output file was checked")
+
+    monkeypatch.setattr(evaluate, "run_set", no_episodes)
     assert main([*args, "--seed", "4"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "holds an evaluation of other episodes (seed 3)" in err[0]

@@ -37,6 +37,9 @@ hydra:
         item_sep: ","
         exclude_keys: [seed, trainer.skip_done, trainer.resume, trainer.overwrite, trainer.progress, hydra.launcher.n_jobs]
   callbacks:
+    # a single run's bad value: one error line before the run folder is created
+    validate_first:
+      _target_: omniexp.config.ValidateFirst
     # a -m sweep ends with: jobs ok / failed / skipped and the report command
     sweep_summary:
       _target_: omniexp.summary.SweepSummary

@@ -53,9 +53,12 @@ def test_bad_override_gives_one_line_and_no_results(
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, proc.stderr[-2000:]
     assert lines[0].startswith(f"error: {expected}")
-    assert not (run_dir / "metrics.json").exists()
-    assert not (run_dir / "status.json").exists()
-    assert not (run_dir / "checkpoints").exists()
+    if override.startswith("state._target_"):  # found while building, in the run folder
+        assert not (run_dir / "metrics.json").exists()
+        assert not (run_dir / "status.json").exists()
+        assert not (run_dir / "checkpoints").exists()
+    else:  # found while composing or validating, before Hydra creates the folder
+        assert not run_dir.exists()
 
 
 def test_hydra_full_error_still_gives_the_traceback(tmp_path: Path) -> None:

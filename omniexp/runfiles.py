@@ -90,6 +90,7 @@ ADDED_KEYS: dict[str, Any] = {
     "agent.search_states": 64,
     "agent.search_margin": 1.0,
     "agent.search_weight": 5.0,
+    "state.sense_ahead": False,
 }
 
 

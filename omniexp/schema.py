@@ -91,13 +91,15 @@ class GoalStateConfig(StateConfig):
 class ObstacleStateConfig(GoalStateConfig):
     """A state that senses the nearest obstacles: how many, and the range [m]; and, with
     ``sense_walls``, the nearest edge of the map; with ``path_direction``, the direction and
-    detour of the shortest collision-free path to the target (grid ``path_resolution`` [m])."""
+    detour of the shortest collision-free path to the target (grid ``path_resolution`` [m]);
+    with ``sense_ahead``, the clearance along the straight line towards the target."""
 
     n_obstacles: int = 2
     sensing_range: float = 2.0
     sense_walls: bool = False
     path_direction: bool = False
     path_resolution: float = 0.1
+    sense_ahead: bool = False
 
 
 @dataclass

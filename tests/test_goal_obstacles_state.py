@@ -111,3 +111,33 @@ def test_path_direction_points_round_the_obstacle_that_blocks_the_line() -> None
 def test_bad_options_are_rejected(kwargs: dict, key: str) -> None:
     with pytest.raises(ValueError, match=f"state.{key}"):
         GoalObstaclesState(**kwargs)
+
+
+@pytest.mark.parametrize(("right_x", "fits"), [(6.2, False), (6.4, True)])
+def test_clearance_ahead_says_whether_the_robot_fits_through_a_gap(
+    right_x: float, fits: bool
+) -> None:
+    """Two obstacles 0.2 m or 0.4 m apart (the robot is 0.25 m across), the target beyond
+    the gap: ahead_clear is the swept disc's clearance over the range, negative where the
+    robot does not fit; the nearest-surface entries read the same in both layouts."""
+    state = GoalObstaclesState(sensing_range=3.0, sense_ahead=True)
+    env = OmniPoseEnv(state=state, obstacles=[[4.0, 5.0, 1.0], [right_x, 5.0, 1.0]])
+    assert state.names[-1] == "ahead_clear" and env.observation_space.shape == (5 + 6 + 1,)
+    mid = (4.0 + right_x) / 2
+    obs, _ = env.reset(options={"start": (mid, 3.0, 0.0), "target": (mid, 8.0, 0.0)})
+    half_gap = (right_x - 4.0) / 2 - 1.0
+    want = (half_gap - env.world.robot_radius) / 3.0
+    assert obs[-1] == pytest.approx(want, abs=1e-6)
+    assert (obs[-1] > 0) == fits
+    # the line to the target's position counts, not the heading
+    turned, _ = env.reset(options={"start": (mid, 3.0, 135.0), "target": (mid, 8.0, 0.0)})
+    assert turned[-1] == pytest.approx(obs[-1], abs=1e-6)
+    # a target short of the gap: the line ends there (0.5 m), clear of both obstacles
+    obs, _ = env.reset(options={"start": (mid, 3.0, 0.0), "target": (mid, 3.5, 0.0)})
+    near_end = math.hypot(mid - 4.0, 5.0 - 3.5) - 1.0 - env.world.robot_radius
+    assert obs[-1] == pytest.approx(near_end / 3.0, abs=1e-6)
+    # nothing within range along the line: 1; no obstacle at all: 1
+    obs, _ = env.reset(options={"start": (1.0, 1.0, 0.0), "target": (1.0, 2.0, 0.0)})
+    assert obs[-1] == pytest.approx(1.0)
+    empty = OmniPoseEnv(state=GoalObstaclesState(sense_ahead=True), obstacles=[])
+    assert empty.reset(options={"start": (mid, 3.0, 0.0)})[0][-1] == 1.0

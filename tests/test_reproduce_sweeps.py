@@ -68,6 +68,7 @@ ADDED_OFF = {
     "env.num_envs": 1,
     "network.critic_layer_norm": False,
     "state.sense_walls": False,
+    "state.sense_ahead": False,
     "agent.n_step": 1,
     "agent.her.line_of_sight": False,
     "reward.terms.progress.distance": "euclidean",

@@ -393,6 +393,7 @@ def test_batched_states_equal_scalar_on_their_own_worlds(normalize: bool) -> Non
         GoalObstaclesState(normalize, n_obstacles=6, sensing_range=20.0),
         GoalObstaclesState(normalize, n_obstacles=2, sensing_range=1.5, sense_walls=True),
         GoalObstaclesState(normalize, n_obstacles=2, path_direction=True, path_resolution=0.2),
+        GoalObstaclesState(normalize, n_obstacles=2, sensing_range=3.0, sense_ahead=True),
     ]
     for state in states:
         state.bind(worlds[0])

@@ -13,3 +13,4 @@ sensing_range: 2.0
 sense_walls: false               # + the nearest map edge (dx, dy, near) within range
 path_direction: false            # + the shortest path's body-frame direction and detour
 path_resolution: 0.1             # m; its grid spacing behind obstacles
+sense_ahead: false               # + the clearance along the line to the target, within range

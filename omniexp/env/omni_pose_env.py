@@ -86,7 +86,9 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     |                   | (+ with ``sense_walls`` the same for the      |                       |
     |                   | nearest map edge; + with ``path_direction``   | +-1; 0..1             |
     |                   | the body-frame direction of the shortest path |                       |
-    |                   | to the target and tanh(detour / 1 m))         |                       |
+    |                   | to the target and tanh(detour / 1 m); + with  |                       |
+    |                   | ``sense_ahead`` the disc's clearance along    | -1..1                 |
+    |                   | the line to the target, over the range)       |                       |
 
     ## Action space
 

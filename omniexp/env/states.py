@@ -371,6 +371,13 @@ class GoalObstaclesState(GoalRelativeState):
     entries give the robot's (x, y) but not its heading, so without them the direction of a
     wall in the robot frame, where the wheel speeds act, is not observed.
 
+    ``sense_ahead``: one more entry, ``ahead_clear``: the clearance [m] left to the nearest
+    obstacle by the robot's disc moved straight towards the target's position, along at most
+    ``sensing_range`` of that line, over ``sensing_range`` and clipped to [-1, 1] (1: free
+    within range, or no obstacle; < 0: the straight line is blocked, as through a gap
+    narrower than the robot). The obstacle entries say where the nearest surfaces are but
+    not the obstacles' sizes, so they do not say whether the robot fits between two.
+
     ``path_direction``: three more entries from a planner, the robot-frame unit vector
     (path_dx, path_dy) along which the shortest collision-free path to the target's position
     leaves the robot, and its detour tanh((path - straight) / :data:`DETOUR_SCALE`) in
@@ -390,6 +397,7 @@ class GoalObstaclesState(GoalRelativeState):
         sense_walls: bool = False,
         path_direction: bool = False,
         path_resolution: float = 0.1,
+        sense_ahead: bool = False,
     ) -> None:
         if n_obstacles < 1:
             raise ValueError(f"state.n_obstacles: must be >= 1, got {n_obstacles}")
@@ -398,7 +406,7 @@ class GoalObstaclesState(GoalRelativeState):
         if not path_resolution > 0:
             raise ValueError(f"state.path_resolution: must be > 0 [m], got {path_resolution}")
         self.n_obstacles, self.sensing_range = int(n_obstacles), float(sensing_range)
-        self.sense_walls = bool(sense_walls)
+        self.sense_walls, self.sense_ahead = bool(sense_walls), bool(sense_ahead)
         self.path_direction, self.path_resolution = bool(path_direction), float(path_resolution)
         self._world: World | None = None
         self._obstacles: list[tuple[float, float, float]] = []
@@ -411,7 +419,8 @@ class GoalObstaclesState(GoalRelativeState):
             f"obstacle{i}_{k}" for i in range(self.n_obstacles) for k in ("dx", "dy", "near")
         )
         names += ("wall_dx", "wall_dy", "wall_near") if self.sense_walls else ()
-        return names + (("path_dx", "path_dy", "path_detour") if self.path_direction else ())
+        names += ("path_dx", "path_dy", "path_detour") if self.path_direction else ()
+        return names + (("ahead_clear",) if self.sense_ahead else ())
 
     def sense(self, world: World) -> None:
         self._world = world
@@ -452,7 +461,26 @@ class GoalObstaclesState(GoalRelativeState):
             path = self._path(self._world, np.array([[x, y]]), np.array([target]))
             ux, uy, detour = path[0].tolist()
             out += [c * ux + s * uy, -s * ux + c * uy, detour]
+        if self.sense_ahead:
+            out.append(self._ahead(x, y, target))
         return out
+
+    def _ahead(self, x: float, y: float, target: Sequence[float]) -> float:
+        """``ahead_clear`` of the robot at (x, y) [m] towards ``target`` (x, y, ...)."""
+        rng = self.sensing_range
+        sx, sy = float(target[0]) - x, float(target[1]) - y
+        length = math.hypot(sx, sy)
+        if length > rng:
+            sx, sy = sx * rng / length, sy * rng / length
+        seg_len2 = sx * sx + sy * sy
+        clear = math.inf
+        for ox, oy, radius in self._obstacles:
+            rx, ry = ox - x, oy - y
+            t = (rx * sx + ry * sy) / seg_len2 if seg_len2 > 0 else 0.0
+            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            gap = math.hypot(rx - t * sx, ry - t * sy) - radius - self._robot_radius
+            clear = min(clear, gap)
+        return max(-1.0, min(1.0, clear / rng))
 
     def _path(self, world: World, xy: np.ndarray, target: np.ndarray) -> np.ndarray:
         """World-frame (ux, uy, detour) of the path to each target (M, 3) from points (M, 2)
@@ -496,7 +524,26 @@ class GoalObstaclesState(GoalRelativeState):
             parts.append(self._walls_batch(x, y, c[:, 0], s[:, 0], worlds))
         if self.path_direction:
             parts.append(self._path_batch(x, y, c[:, 0], s[:, 0], target, worlds))
+        if self.sense_ahead:
+            parts.append(self._ahead_batch(x, y, target, worlds)[:, None])
         return np.concatenate(parts, axis=1)
+
+    def _ahead_batch(
+        self, x: np.ndarray, y: np.ndarray, target: np.ndarray, worlds: WorldBatch
+    ) -> np.ndarray:
+        """``ahead_clear`` of N robots, (N,), as :meth:`_ahead`."""
+        rng = self.sensing_range
+        sx, sy = target[:, 0] - x, target[:, 1] - y
+        length = np.hypot(sx, sy)
+        shrink = np.where(length > rng, rng / np.maximum(length, 1e-300), 1.0)
+        sx, sy = (sx * shrink)[:, None], (sy * shrink)[:, None]
+        obstacles = worlds.obstacles  # (N, K, 3)
+        rx, ry = obstacles[:, :, 0] - x[:, None], obstacles[:, :, 1] - y[:, None]
+        seg_len2 = sx * sx + sy * sy
+        t = np.clip((rx * sx + ry * sy) / np.where(seg_len2 > 0, seg_len2, 1.0), 0.0, 1.0)
+        gap = np.hypot(rx - t * sx, ry - t * sy) - obstacles[:, :, 2] - worlds.robot_radius
+        clear = np.where(worlds.valid, gap, np.inf).min(axis=1, initial=np.inf)
+        return np.clip(clear / rng, -1.0, 1.0)
 
     def _path_batch(
         self,
@@ -534,7 +581,8 @@ class GoalObstaclesState(GoalRelativeState):
         sensed = self.n_obstacles + int(self.sense_walls)
         path = self.path_direction
         path_low, path_high = ([-1.0, -1.0, 0.0], [1.0, 1.0, 1.0]) if path else ([], [])
+        ahead_low, ahead_high = ([-1.0], [1.0]) if self.sense_ahead else ([], [])
         return (
-            np.concatenate([low, per_low * sensed, path_low]),
-            np.concatenate([high, per_high * sensed, path_high]),
+            np.concatenate([low, per_low * sensed, path_low, ahead_low]),
+            np.concatenate([high, per_high * sensed, path_high, ahead_high]),
         )

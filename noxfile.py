@@ -302,6 +302,9 @@ ANY_POSE_A41 = [*ANY_POSE_A27, "reward.r1=-300", "reward.r2=-300"]
 #: a41 sensing the map's nearest edge: a41's price halved the collisions (obstacles are
 #: sensed) and doubled the exits (the edge is not)
 ANY_POSE_A42 = [*ANY_POSE_A41, "state.sense_walls=true"]
+#: a27 sensing the clearance along the line to the target: 17 of a27's 21 colliding
+#: squeezes were between two sensed obstacles, whose sizes (so the gap) the state lacks
+ANY_POSE_A43 = [*ANY_POSE_A27, "state.sense_ahead=true"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -419,6 +422,7 @@ REPRODUCE = [
     ("any_pose_a40", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A40, "seed=range(0,2)"]),
     ("any_pose_a41", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A41, "seed=range(0,2)"]),
     ("any_pose_a42", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A42, "seed=range(0,2)"]),
+    ("any_pose_a43", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A43, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

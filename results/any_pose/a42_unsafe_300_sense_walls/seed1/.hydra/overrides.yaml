@@ -1,0 +1,7 @@
+- experiment=any_pose
+- reward.r1=-300
+- reward.r2=-300
+- state.sense_walls=true
+- seed=1
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

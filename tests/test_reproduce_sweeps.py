@@ -124,6 +124,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A40", "a40_search_target"),
         ("ANY_POSE_A41", "a41_unsafe_300"),
         ("ANY_POSE_A42", "a42_unsafe_300_sense_walls"),
+        ("ANY_POSE_A43", "a43_sense_ahead"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

@@ -472,14 +472,8 @@ class GoalObstaclesState(GoalRelativeState):
         length = math.hypot(sx, sy)
         if length > rng:
             sx, sy = sx * rng / length, sy * rng / length
-        seg_len2 = sx * sx + sy * sy
-        clear = math.inf
-        for ox, oy, radius in self._obstacles:
-            rx, ry = ox - x, oy - y
-            t = (rx * sx + ry * sy) / seg_len2 if seg_len2 > 0 else 0.0
-            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
-            gap = math.hypot(rx - t * sx, ry - t * sy) - radius - self._robot_radius
-            clear = min(clear, gap)
+        world = self._world
+        clear = math.inf if world is None else world.segment_clearance_one(x, y, x + sx, y + sy)
         return max(-1.0, min(1.0, clear / rng))
 
     def _path(self, world: World, xy: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -536,14 +530,8 @@ class GoalObstaclesState(GoalRelativeState):
         sx, sy = target[:, 0] - x, target[:, 1] - y
         length = np.hypot(sx, sy)
         shrink = np.where(length > rng, rng / np.maximum(length, 1e-300), 1.0)
-        sx, sy = (sx * shrink)[:, None], (sy * shrink)[:, None]
-        obstacles = worlds.obstacles  # (N, K, 3)
-        rx, ry = obstacles[:, :, 0] - x[:, None], obstacles[:, :, 1] - y[:, None]
-        seg_len2 = sx * sx + sy * sy
-        t = np.clip((rx * sx + ry * sy) / np.where(seg_len2 > 0, seg_len2, 1.0), 0.0, 1.0)
-        gap = np.hypot(rx - t * sx, ry - t * sy) - obstacles[:, :, 2] - worlds.robot_radius
-        clear = np.where(worlds.valid, gap, np.inf).min(axis=1, initial=np.inf)
-        return np.clip(clear / rng, -1.0, 1.0)
+        gap = worlds.segment_distances(x, y, x + sx * shrink, y + sy * shrink) - worlds.reach
+        return np.clip(gap.min(axis=1, initial=np.inf) / rng, -1.0, 1.0)
 
     def _path_batch(
         self,

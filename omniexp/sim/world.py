@@ -123,6 +123,18 @@ class World:
                 return True
         return False
 
+    def segment_clearance_one(self, x0: float, y0: float, x1: float, y1: float) -> float:
+        """:meth:`segment_clearance` for one segment (x0, y0) -> (x1, y1) on floats [m]."""
+        sx, sy = x1 - x0, y1 - y0
+        seg_len2 = sx * sx + sy * sy
+        clear = math.inf
+        for ox, oy, reach in self._reach:  # type: ignore[attr-defined]
+            rx, ry = ox - x0, oy - y0
+            t = (rx * sx + ry * sy) / seg_len2 if seg_len2 > 0 else 0.0
+            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            clear = min(clear, math.hypot(rx - t * sx, ry - t * sy) - reach)
+        return clear
+
     def out_of_map_one(self, x: float, y: float) -> bool:
         """:meth:`out_of_map` for one robot centre (x, y) on floats."""
         m = self.robot_radius
@@ -278,6 +290,14 @@ class WorldBatch:
         of its obstacles; bool (N,). The arithmetic of :meth:`World.collides_one`."""
         if self.obstacles.shape[1] == 0:
             return np.zeros(x0.shape, dtype=bool)
+        return np.less(self.segment_distances(x0, y0, x1, y1), self.reach).any(axis=1)
+
+    def segment_distances(
+        self, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray
+    ) -> np.ndarray:
+        """Distance [m] from each of a robot's obstacle centres (padding rows included) to its
+        segment (x0, y0) -> (x1, y1), arrays (N,); (N, K). Less :attr:`reach`: the swept
+        disc's clearance (+inf on padding rows)."""
         sx, sy = (x1 - x0)[:, None], (y1 - y0)[:, None]
         seg_len2 = sx * sx + sy * sy
         rx = self.obstacles[:, :, 0] - x0[:, None]
@@ -285,7 +305,7 @@ class WorldBatch:
         moving = seg_len2 > 0
         t = np.where(moving, (rx * sx + ry * sy) / np.where(moving, seg_len2, 1.0), 0.0)
         t = np.clip(t, 0.0, 1.0)
-        return (np.hypot(rx - t * sx, ry - t * sy) < self.reach).any(axis=1)
+        return np.hypot(rx - t * sx, ry - t * sy)
 
     def out_of_map(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Whether each robot's disc centred at (x, y), arrays (N,) [m], crosses a wall."""

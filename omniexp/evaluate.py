@@ -2,7 +2,8 @@
 
 ``python -m omniexp.evaluate RUN_DIR... [--policy best|last|last_target] [--episodes N]
 [--layouts A:B] [--seed S] [--controller reference] [--episodes-from RUN] [--paper-episode]
-[--critic-search M] [--out PATH] [--draw-failures DIR]``
+[--critic-search M] [--safety-filter [--safety-margin M] [--safety-rate G]] [--out PATH]
+[--draw-failures DIR]``
 
 ``python -m omniexp.evaluate [RUN_DIR | CONFIG.yaml] --sb3 MODEL.zip [...]``
 
@@ -34,6 +35,11 @@ candidates around and beside it (:class:`omniexp.agents.search.CriticSearch`: on
 policy improvement, deterministic; TD3 / DDPG), the critic from ``checkpoints/last.pt`` or
 from an :data:`ACTORS_FILE` that holds it; the policy is recorded as
 ``<policy>+critic_search<M>`` and the default file is ``evaluation_critic_search.json``.
+``--safety-filter`` wraps whatever acts (policy, critic search, SB3 model or reference
+controller) in :class:`omniexp.controllers.safety.SafetyFilter`: the closest action that
+closes at most ``--safety-rate`` of any gap to an obstacle or wall in one step, keeping
+``--safety-margin`` m; recorded as ``<policy>+safety_filter`` with the count of changed
+actions, default file ``evaluation[_reference]_safety_filter.json``.
 ``--controller reference`` drives the classical reference controller
 (omniexp/controllers/reference.py, the floor) on exactly the same episodes instead, ending
 on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
@@ -397,6 +403,7 @@ def evaluate_run(
     paper_episode: bool = False,
     critic_search: int | None = None,
     before: Callable[[str | None, list[dict[str, Any]]], None] | None = None,
+    safety_filter: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """One run's evaluation record: what was evaluated on which episodes, the summary and
     the episodes. ``sb3``: that SB3 model on ``run_dir``'s episodes (a run folder or a
@@ -405,7 +412,9 @@ def evaluate_run(
     config's fixed episode (``env.configured_task``). ``critic_search``: act with the critic's
     search over that many random candidates (:class:`~omniexp.agents.search.SearchPolicy`).
     ``before(model, tasks)``: called with the SB3 model path (or None) and the episodes'
-    tasks once they are drawn and before any is run, e.g. to refuse an output file."""
+    tasks once they are drawn and before any is run, e.g. to refuse an output file.
+    ``safety_filter``: (margin [m], rate) of a :class:`~omniexp.controllers.safety.SafetyFilter`
+    around whatever acts."""
     cfg = _load_config(run_dir)
     if episodes_from is not None:
         cfg = with_episodes_of(cfg, _load_config(episodes_from))
@@ -462,7 +471,24 @@ def evaluate_run(
             greedy, q = load_policy_and_critic(run_dir, cfg, obs_shape[0], act_shape[0], which)
             policy = SearchPolicy(greedy, CriticSearch(q, act_shape[0], critic_search))
             which = f"{which}+critic_search{critic_search}"
+    shield = None
+    if safety_filter is not None:
+        from omniexp.controllers.safety import SafetyFilter
+
+        margin, rate = safety_filter
+        policy = shield = SafetyFilter(policy, env, margin=margin, rate=rate)
+        which = f"{which}+safety_filter"
     summary, rows = run_set(env, policy, tasks, tol)
+    filtered = (
+        {
+            "margin": shield.margin,
+            "rate": shield.rate,
+            "steps": shield.steps,
+            "interventions": shield.interventions,
+        }
+        if shield is not None
+        else None
+    )
     if draw is not None:
         draw_failures(env, policy, tasks, rows, draw / run_dir.name)
     return {
@@ -472,6 +498,7 @@ def evaluate_run(
         "seed": None if paper_episode else draw_seed,
         "paper_episode": paper_episode,
         "critic_search": critic_search,
+        "safety_filter": filtered,
         "layouts": list(layouts) if layouts else None,
         "task": OmegaConf.to_container(cfg.env.task) if "task" in cfg.env else None,
         "episodes_from": str(episodes_from) if episodes_from is not None else None,
@@ -521,10 +548,13 @@ def _out_path(
     episodes_from: Path | None = None,
     paper_episode: bool = False,
     critic_search: int | None = None,
+    safety_filter: bool = False,
 ) -> Path:
     name = "evaluation_reference.json" if controller == "reference" else "evaluation.json"
     if critic_search is not None:
         name = "evaluation_critic_search.json"
+    if safety_filter:
+        name = name.replace(".json", "_safety_filter.json")
     if paper_episode:
         name = name.replace(".json", "_paper_episode.json")
     if episodes_from is not None:  # never the run's own evaluation file
@@ -536,6 +566,7 @@ def _out_path(
     if several or out.is_dir():
         out.mkdir(parents=True, exist_ok=True)
         return out / f"{run_dir.name}_{name}" if several else out / name
+    out.parent.mkdir(parents=True, exist_ok=True)
     return out
 
 
@@ -603,6 +634,17 @@ def main(argv: list[str] | None = None) -> int:
         help="act with the critic's best of the policy's action and M random candidates",
     )
     parser.add_argument(
+        "--safety-filter",
+        action="store_true",
+        help="keep whatever acts off obstacles and walls (omniexp/controllers/safety.py)",
+    )
+    parser.add_argument(
+        "--safety-margin", type=float, default=0.02, help="its clearance [m] (0.02)"
+    )
+    parser.add_argument(
+        "--safety-rate", type=float, default=0.3, help="its share of a gap per step (0.3)"
+    )
+    parser.add_argument(
         "--draw-failures",
         type=Path,
         metavar="DIR",
@@ -630,6 +672,10 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError(
                     "--critic-search: searches an omniexp run's critic; drop --controller / --sb3"
                 )
+        if args.safety_margin < 0:
+            raise ConfigError(f"--safety-margin: must be >= 0 m, got {args.safety_margin}")
+        if not 0 < args.safety_rate <= 1:
+            raise ConfigError(f"--safety-rate: must be in (0, 1], got {args.safety_rate}")
         layouts = _layouts(args.layouts)
         if args.paper_episode:
             keys = ("episodes", "layouts", "seed")
@@ -668,6 +714,7 @@ def main(argv: list[str] | None = None) -> int:
             return _out_path(
                 run_dir, args.out, several, args.controller, model,
                 args.episodes_from, args.paper_episode, args.critic_search,
+                args.safety_filter,
             )  # fmt: skip
 
         def keep(model: str | None, tasks: list[dict[str, Any]]) -> None:
@@ -678,7 +725,7 @@ def main(argv: list[str] | None = None) -> int:
             record = evaluate_run(
                 run_dir, args.policy, args.episodes, layouts, args.seed, args.controller,
                 args.sb3, args.episodes_from, draw, args.paper_episode, args.critic_search,
-                keep,
+                keep, (args.safety_margin, args.safety_rate) if args.safety_filter else None,
             )  # fmt: skip
             path = out_path(record.get("model"))
             tmp = path.with_name(f".{path.name}.tmp")

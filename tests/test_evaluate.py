@@ -89,6 +89,24 @@ def test_the_reference_controller_runs_the_same_episodes_into_its_own_file(
     assert floor["summary"][median] < policy["summary"][median]
 
 
+def test_the_safety_filter_is_recorded_beside_the_unfiltered_evaluation(
+    run: tuple[Path, dict],
+) -> None:
+    run_dir, _ = run
+    _without_evaluations(run_dir)
+    assert main([str(run_dir), "--episodes", "6"]) == 0
+    assert main([str(run_dir), "--episodes", "6", "--safety-filter"]) == 0
+    plain = json.loads((run_dir / "evaluation.json").read_text())
+    filtered = json.loads((run_dir / "evaluation_safety_filter.json").read_text())
+    assert plain["safety_filter"] is None
+    assert filtered["policy"] == plain["policy"] + "+safety_filter"
+    shield = filtered["safety_filter"]
+    assert (shield["margin"], shield["rate"]) == (0.02, 0.3)
+    assert shield["steps"] == sum(e["episode_length"] for e in filtered["episodes"])
+    assert 0 <= shield["interventions"] <= shield["steps"]
+    assert filtered["summary"]["collision_rate"] == filtered["summary"]["out_of_map_rate"] == 0
+
+
 def test_layouts_spread_the_episodes_evenly(run: tuple[Path, dict], tmp_path: Path) -> None:
     run_dir, _ = run
     out = tmp_path / "e.json"
@@ -112,6 +130,8 @@ def test_layouts_spread_the_episodes_evenly(run: tuple[Path, dict], tmp_path: Pa
         (["--controller", "pid"], "error: --controller: must be reference"),
         (["--episodes-from", "/nonexistent"], "error: /nonexistent: no resolved_config.yaml"),
         (["--paper-episode", "--seed", "0"], "error: --paper-episode: one fixed episode; drop"),
+        (["--safety-filter", "--safety-rate", "0"], "error: --safety-rate: must be in (0, 1]"),
+        (["--safety-filter", "--safety-margin", "-1"], "error: --safety-margin: must be >= 0 m"),
     ],
 )
 def test_bad_arguments_are_one_line_errors(

@@ -19,6 +19,7 @@ from omniexp.env.actions import ActionDefinition
 from omniexp.env.goal_env import GoalObserver, OmniPoseGoalEnv
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rewards import RewardTerm
+from omniexp.env.safety import SafetyFilter
 from omniexp.env.states import StateDefinition
 from omniexp.env.terminations import TerminationRule
 from omniexp.env.vector_env import OmniPoseVectorEnv
@@ -70,6 +71,7 @@ def _env_kwargs(cfg: DictConfig, evaluation: bool) -> dict[str, Any]:
     )
     obstacles = e.obstacles
     explicit = obstacles.get("explicit")
+    shield = e.get("safety_filter")
     return {
         "kinematics": kin,
         "action": _instantiate(cfg.action, "action", ActionDefinition),
@@ -89,6 +91,9 @@ def _env_kwargs(cfg: DictConfig, evaluation: bool) -> dict[str, Any]:
         "clearance": float(obstacles.clearance),
         "random_start_prob": 0.0 if evaluation else float(e.get("random_start_prob", 0.0)),
         "task": cast(dict[str, Any], OmegaConf.to_container(e.task)) if "task" in e else None,
+        "safety_filter": SafetyFilter(float(shield.margin), float(shield.rate))
+        if shield is not None and shield.enabled
+        else None,
     }
 
 

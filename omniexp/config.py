@@ -129,6 +129,8 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("env.max_episode_steps", _int_ge(1), "an integer >= 1"),
     ("env.random_start_prob", lambda v: _is_num(v) and 0 <= v <= 1, "in [0, 1]"),
     ("env.num_envs", _int_ge(1), "an integer >= 1 (robots trained at once)"),
+    ("env.safety_filter.margin", _ge(0), ">= 0 (metres)"),
+    ("env.safety_filter.rate", lambda v: _is_num(v) and 0 < v <= 1, "in (0, 1]"),
     ("env.kinematics.variant", *_VARIANT),
     ("env.kinematics.wheel_radius", _gt(0), "> 0 (metres)"),
     ("env.kinematics.body_radius", _gt(0), "> 0 (metres)"),

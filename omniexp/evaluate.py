@@ -93,6 +93,7 @@ from omniexp.config import register_resolvers
 from omniexp.env.goal_env import GoalObserver
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy
+from omniexp.env.safety import SafetyFilter
 from omniexp.env.tasks import TaskError, episode_set
 from omniexp.errors import CheckpointError
 from omniexp.runfiles import config_file, read_json
@@ -413,8 +414,8 @@ def evaluate_run(
     search over that many random candidates (:class:`~omniexp.agents.search.SearchPolicy`).
     ``before(model, tasks)``: called with the SB3 model path (or None) and the episodes'
     tasks once they are drawn and before any is run, e.g. to refuse an output file.
-    ``safety_filter``: (margin [m], rate) of a :class:`~omniexp.controllers.safety.SafetyFilter`
-    around whatever acts."""
+    ``safety_filter``: (margin [m], rate) of a :class:`~omniexp.env.safety.SafetyFilter` put
+    into the env (a run trained with ``env.safety_filter.enabled`` has its own)."""
     cfg = _load_config(run_dir)
     if episodes_from is not None:
         cfg = with_episodes_of(cfg, _load_config(episodes_from))
@@ -471,24 +472,13 @@ def evaluate_run(
             greedy, q = load_policy_and_critic(run_dir, cfg, obs_shape[0], act_shape[0], which)
             policy = SearchPolicy(greedy, CriticSearch(q, act_shape[0], critic_search))
             which = f"{which}+critic_search{critic_search}"
-    shield = None
-    if safety_filter is not None:
-        from omniexp.controllers.safety import SafetyFilter
-
-        margin, rate = safety_filter
-        policy = shield = SafetyFilter(policy, env, margin=margin, rate=rate)
+    if safety_filter is not None:  # into the env: whatever acts passes it
+        SafetyFilter.check(env.action_def)
+        env.safety_filter = SafetyFilter(*safety_filter)
+    if env.safety_filter is not None:
         which = f"{which}+safety_filter"
     summary, rows = run_set(env, policy, tasks, tol)
-    filtered = (
-        {
-            "margin": shield.margin,
-            "rate": shield.rate,
-            "steps": shield.steps,
-            "interventions": shield.interventions,
-        }
-        if shield is not None
-        else None
-    )
+    filtered = env.safety_filter.record() if env.safety_filter is not None else None
     if draw is not None:
         draw_failures(env, policy, tasks, rows, draw / run_dir.name)
     return {

@@ -91,6 +91,9 @@ ADDED_KEYS: dict[str, Any] = {
     "agent.search_margin": 1.0,
     "agent.search_weight": 5.0,
     "state.sense_ahead": False,
+    "env.safety_filter.enabled": False,
+    "env.safety_filter.margin": 0.02,
+    "env.safety_filter.rate": 0.3,
 }
 
 

@@ -54,6 +54,16 @@ class TaskConfig:
 
 
 @dataclass
+class SafetyFilterConfig:
+    """``env.safety_filter``: the barrier filter between the actor and the wheels
+    (omniexp/env/safety.py), off by default."""
+
+    enabled: bool = False
+    margin: float = 0.02  # m kept from obstacles and walls
+    rate: float = 0.3  # share of a gap the robot may close in one step, in (0, 1]
+
+
+@dataclass
 class EnvConfig:
     """The world: step [s], map size [m], start/target (x [m], y [m], theta [deg]), d0 [m]."""
 
@@ -69,6 +79,7 @@ class EnvConfig:
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
+    safety_filter: SafetyFilterConfig = field(default_factory=SafetyFilterConfig)
 
 
 @dataclass

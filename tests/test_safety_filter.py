@@ -6,12 +6,16 @@ import math
 
 import numpy as np
 import pytest
+from test_trainer import compose_tiny
+from test_vector_env import actions_for
 
+from omniexp.build import ConfigError, make_env, make_vector_env
+from omniexp.config import validate
 from omniexp.controllers.reference import ReferenceController
-from omniexp.controllers.safety import SafetyFilter, _closest_allowed
 from omniexp.env.actions import Heading, WheelSpeeds
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import run_episode
+from omniexp.env.safety import SafetyFilter, _closest_allowed
 from omniexp.env.terminations import OnCollision, OnOutOfMap
 
 
@@ -43,8 +47,8 @@ def test_a_policy_driving_into_an_obstacle_is_stopped_short_of_it(power: float) 
     )
     crash = run_episode(env, heading_policy(env, 0.0))
     assert crash.metrics["collision"]
-    shield = SafetyFilter(heading_policy(env, 0.0), env, margin=0.02, rate=0.3)
-    safe = run_episode(env, shield)
+    env.safety_filter = shield = SafetyFilter(margin=0.02, rate=0.3)
+    safe = run_episode(env, heading_policy(env, 0.0))
     assert not safe.metrics["collision"] and not safe.metrics["out_of_map"]
     assert safe.metrics["termination"] == "truncated"
     clearance = env.world.obstacle_clearance(safe.path[:, :2])
@@ -57,9 +61,9 @@ def test_walls_are_kept_at_every_heading() -> None:
     env = OmniPoseEnv(
         obstacles=[], start=(5.0, 5.0, 0.0), terminations=safety_rules(), max_episode_steps=200
     )
+    env.safety_filter = SafetyFilter(margin=0.05, rate=1.0)
     for angle in np.linspace(0.0, 2 * math.pi, 8, endpoint=False):
-        shield = SafetyFilter(heading_policy(env, float(angle)), env, margin=0.05, rate=1.0)
-        result = run_episode(env, shield)
+        result = run_episode(env, heading_policy(env, float(angle)))
         assert not result.metrics["out_of_map"]
         assert env.world.contains(result.path[:, :2], env.world.robot_radius + 0.05 - 1e-9).all()
 
@@ -72,8 +76,9 @@ def test_a_corner_between_an_obstacle_and_a_wall() -> None:
         target=(8.0, 8.0, 0.0),
         terminations=safety_rules(),
         max_episode_steps=200,
+        safety_filter=SafetyFilter(),
     )
-    result = run_episode(env, SafetyFilter(heading_policy(env, math.radians(135)), env))
+    result = run_episode(env, heading_policy(env, math.radians(135)))
     assert not result.metrics["collision"] and not result.metrics["out_of_map"]
 
 
@@ -81,8 +86,8 @@ def test_safe_actions_pass_unchanged() -> None:
     """Far from everything the filtered episode is the policy's, bit for bit."""
     env = OmniPoseEnv(obstacles=[], terminations=safety_rules(), max_episode_steps=120)
     plain = run_episode(env, ReferenceController(env))
-    shield = SafetyFilter(ReferenceController(env), env, margin=0.0, rate=1.0)
-    filtered = run_episode(env, shield)
+    env.safety_filter = shield = SafetyFilter(margin=0.0, rate=1.0)
+    filtered = run_episode(env, ReferenceController(env))
     assert shield.interventions == 0
     np.testing.assert_array_equal(plain.path, filtered.path)
 
@@ -101,18 +106,64 @@ def test_closest_allowed_is_the_projection() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"margin": -0.1}, "safety_filter.margin"),
-        ({"rate": 0.0}, "safety_filter.rate"),
-        ({"rate": 1.5}, "safety_filter.rate"),
+        ({"margin": -0.1}, "env.safety_filter.margin"),
+        ({"rate": 0.0}, "env.safety_filter.rate"),
+        ({"rate": 1.5}, "env.safety_filter.rate"),
     ],
 )
 def test_bad_settings_name_the_key(kwargs: dict, match: str) -> None:
-    env = OmniPoseEnv(obstacles=[])
     with pytest.raises(ValueError, match=match):
-        SafetyFilter(ReferenceController(env), env, **kwargs)
+        SafetyFilter(**kwargs)
 
 
 def test_needs_wheel_speeds() -> None:
-    env = OmniPoseEnv(obstacles=[], action=Heading())
-    with pytest.raises(ValueError, match="wheel_speeds"):
-        SafetyFilter(lambda obs: np.zeros(1), env)
+    with pytest.raises(ValueError, match=r"env\.safety_filter: needs the wheel_speeds action"):
+        OmniPoseEnv(obstacles=[], action=Heading(), safety_filter=SafetyFilter())
+
+
+RANDOM_TASKS = (
+    "env.task.start=random",
+    "env.task.target=random",
+    "env.task.layout=random",
+    "state=goal_obstacles",
+    "env.max_episode_steps=60",
+)
+
+
+def test_the_config_key_puts_it_into_every_robot_of_the_vector_env() -> None:
+    """``env.safety_filter.enabled``: each robot of the vector env is its scalar env with the
+    filter, across autoresets; random walks that crash without it never crash with it."""
+    n, steps, seed = 6, 150, 4
+    plain = make_vector_env(compose_tiny(*RANDOM_TASKS), n)
+    cfg = compose_tiny(*RANDOM_TASKS, "env.safety_filter.enabled=true")
+    vec = make_vector_env(cfg, n)
+    assert vec.safety_filter is not None and plain.safety_filter is None
+    actions = actions_for(vec.robots[0], steps, n, seed=3)
+    unsafe = {"plain": 0, "filtered": 0}
+    for name, env in (("plain", plain), ("filtered", vec)):
+        env.reset(seed=seed)
+        for a in actions:
+            _, _, _, _, info = env.step(a)
+            unsafe[name] += int((info["collision"] | info["out_of_map"]).sum())
+    assert unsafe["plain"] > 0 and unsafe["filtered"] == 0
+    assert 0 < vec.safety_filter.interventions < vec.safety_filter.steps
+    vec.reset(seed=seed)
+    poses = [vec.step(a)[4]["pose"].copy() for a in actions]
+    for i in range(n):
+        single = make_env(cfg)
+        single.reset(seed=seed + i)
+        done = False
+        for t, a in enumerate(actions[:, i]):
+            if done:  # NEXT_STEP autoreset: the vector env resets this robot on this step
+                single.reset()
+                done = False
+                np.testing.assert_array_equal(poses[t][i], single.pose)
+                continue
+            _, _, terminated, truncated, info = single.step(a)
+            np.testing.assert_array_equal(poses[t][i], info["pose"], err_msg=f"robot {i} {t}")
+            done = terminated or truncated
+
+
+def test_a_bad_config_value_is_one_line_naming_the_key() -> None:
+    with pytest.raises(ConfigError, match=r"env.safety_filter.rate: must be in \(0, 1\]"):
+        validate(compose_tiny("env.safety_filter.enabled=true", "env.safety_filter.rate=2"))

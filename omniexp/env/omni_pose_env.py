@@ -20,6 +20,7 @@ from omniexp.env.rewards import (
     RewardTerm,
     TargetRegionBonus,
 )
+from omniexp.env.safety import SafetyFilter
 from omniexp.env.states import PoseState, StateDefinition
 from omniexp.env.tasks import Task, TaskDistribution, random_free_pose
 from omniexp.env.terminations import (
@@ -187,6 +188,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     uniformly drawn collision-free pose with a uniform orientation instead of ``start`` —
     exploring starts, 0 in the paper presets; drawn from the env's seeded ``np_random``);
     ``task`` (a :class:`~omniexp.env.tasks.TaskDistribution` or the ``env.task`` mapping);
+    ``safety_filter`` (None or a :class:`~omniexp.env.safety.SafetyFilter`: every action
+    passes it before it moves the robot, ``env.safety_filter``; wheel speeds only);
     ``render_mode`` (None or ``"rgb_array"``). Bad values raise ValueError naming the
     config key.
     """
@@ -216,6 +219,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
         clearance: float = DEFAULT_CLEARANCE,
         random_start_prob: float = 0.0,
         task: TaskDistribution | Mapping[str, Any] | None = None,
+        safety_filter: SafetyFilter | None = None,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -300,6 +304,9 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
 
         self.state_def = state or PoseState()
         self.action_def = action or WheelSpeeds()
+        if safety_filter is not None:
+            SafetyFilter.check(self.action_def)
+        self.safety_filter = safety_filter
         self.rewards = dict(rewards) if rewards is not None else paper_rewards(self.d0)
         self.terminations = dict(terminations) if terminations is not None else paper_terminations()
         self.observation_space = self.state_def.bind(self.world)
@@ -433,6 +440,10 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         prev = self._pose
         prev_array = self._pose_array
+        if self.safety_filter is not None:
+            action = self.safety_filter(
+                prev, action, self.world, self.kinematics, self.action_def, self.dt
+            )
         pose, wheel_tuple = self.action_def.apply(prev, action, self.kinematics, self.dt)
         x, y, theta = pose
         tx, ty, ttheta = self._target_floats

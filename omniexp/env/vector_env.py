@@ -108,6 +108,7 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.kinematics, self.dt, self.d0 = robot.kinematics, robot.dt, robot.d0
         self.max_episode_steps, self.reward_scale = robot.max_episode_steps, robot.reward_scale
         self.action_def = robot.action_def
+        self.safety_filter = robot.safety_filter  # the scalar filter, called per robot
         self.state_def = copy.deepcopy(robot.state_def)  # batched observations; own bindings
         self.rewards, self.terminations = robot.rewards, robot.terminations
         self.single_observation_space = robot.observation_space
@@ -181,6 +182,12 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             actions[resetting] = 0.0
         a = action_array(actions, n, self._act_dim)
         prev = self._pose
+        if self.safety_filter is not None:
+            worlds, shield = self.worlds.worlds, self.safety_filter
+            for i, (x, y, theta) in enumerate(prev.tolist()):
+                a[i] = shield(
+                    (x, y, theta), a[i], worlds[i], self.kinematics, self.action_def, self.dt
+                )
         pose, wheels = self.action_def.apply_batch(prev, a, self.kinematics, self.dt)
         x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
         target = self._target

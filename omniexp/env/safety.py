@@ -24,20 +24,25 @@ Like the reference controller the filter is privileged: it reads the env's true 
 obstacles, not the observation. It does not plan: where a gap is narrower than the robot it
 stops the robot at the gap, and the episode can end at the step limit instead of in a
 collision.
+
+It is part of the env when ``env.safety_filter.enabled`` (:class:`OmniPoseEnv`'s
+``safety_filter``): every action, in training and in evaluation, passes it before Eq. 1
+and 7, and the agent's stored action is the one it chose (the filter is part of the
+transition). ``python -m omniexp.evaluate RUN --safety-filter`` puts it into the
+evaluation env of a run trained without it. The vector env calls the same scalar code per
+robot (no batched form: 16 robots cost ~0.3 ms a step).
 """
 
 from __future__ import annotations
 
 import math
 from itertools import combinations
-from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
-from omniexp.env.actions import WheelSpeeds
-from omniexp.env.omni_pose_env import OmniPoseEnv
-from omniexp.env.rollout import Policy
+from omniexp.env.actions import ActionDefinition, Pose, WheelSpeeds
+from omniexp.sim.kinematics import Kinematics
+from omniexp.sim.world import World
 
 #: (n_x, n_y, bound): the constraint n . v >= bound on the world velocity [m/s].
 Constraint = tuple[float, float, float]
@@ -71,41 +76,33 @@ def _closest_allowed(
 
 
 class SafetyFilter:
-    """Wraps a :data:`Policy` of an :class:`OmniPoseEnv` with the ``wheel_speeds`` action.
+    """The filter of the module docstring for one robot geometry.
 
     Args:
-        policy: obs -> normalised action in [-1, 1]^3.
-        env: the env (or a wrapper of it) whose pose and world it reads at every call.
         margin: clearance [m] kept from obstacles and walls, >= 0.
         rate: the fraction of a gap the robot may close in one step, in (0, 1].
 
-    ``steps`` and ``interventions`` count the calls and the actions it changed.
+    ``steps`` and ``interventions`` count the actions it saw and the ones it changed.
     """
 
-    def __init__(
-        self, policy: Policy, env: gym.Env[Any, Any], *, margin: float = 0.02, rate: float = 0.3
-    ) -> None:
-        base = env.unwrapped
-        if not isinstance(base, OmniPoseEnv):
-            raise ValueError(
-                f"safety_filter.env: must be an OmniPoseEnv, got {type(base).__name__}"
-            )
-        if not isinstance(base.action_def, WheelSpeeds):
-            raise ValueError(
-                "action: the safety filter needs wheel_speeds, got "
-                f"{type(base.action_def).__name__}"
-            )
+    def __init__(self, margin: float = 0.02, rate: float = 0.3) -> None:
         if not margin >= 0:
-            raise ValueError(f"safety_filter.margin: must be >= 0 m, got {margin}")
+            raise ValueError(f"env.safety_filter.margin: must be >= 0 (metres), got {margin}")
         if not 0 < rate <= 1:
-            raise ValueError(f"safety_filter.rate: must be in (0, 1], got {rate}")
-        self.policy, self.env = policy, base
+            raise ValueError(f"env.safety_filter.rate: must be in (0, 1], got {rate}")
         self.margin, self.rate = float(margin), float(rate)
         self.steps = self.interventions = 0
 
-    def constraints(self, x: float, y: float) -> list[Constraint]:
-        """The constraints of the module docstring at position (x, y) [m]."""
-        world, dt = self.env.world, self.env.dt
+    @staticmethod
+    def check(action_def: ActionDefinition) -> None:
+        """ValueError unless the filter can act on ``action_def`` (wheel speeds only)."""
+        if not isinstance(action_def, WheelSpeeds):
+            raise ValueError(
+                f"env.safety_filter: needs the wheel_speeds action, got {type(action_def).__name__}"
+            )
+
+    def constraints(self, x: float, y: float, world: World, dt: float) -> list[Constraint]:
+        """The constraints of the module docstring at position (x, y) [m], step ``dt`` [s]."""
         keep = world.robot_radius + self.margin
         out: list[Constraint] = []
         for ox, oy, radius in world.obstacles.tolist():
@@ -123,28 +120,43 @@ class SafetyFilter:
             out.append((nx, ny, -self.rate * h / dt))
         return out
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """The policy's action, or the closest allowed one (float64, shape (3,): float32
-        would round the wheel speeds off the allowed set)."""
-        action = self.policy(obs)
-        self.steps += 1
-        env, kin = self.env, self.env.kinematics
-        action_def = env.action_def
+    def __call__(
+        self,
+        pose: Pose,
+        action: np.ndarray,
+        world: World,
+        kinematics: Kinematics,
+        action_def: ActionDefinition,
+        dt: float,
+    ) -> np.ndarray:
+        """``action`` (3,) itself if it keeps every constraint at ``pose``, else the closest
+        allowed action, float64 (3,) (float32 would round the wheel speeds off the allowed
+        set)."""
         assert isinstance(action_def, WheelSpeeds)
-        limit = kin.wheel_limit
+        self.steps += 1
+        limit = kinematics.wheel_limit
         fraction = action_def.wheel_fraction(np.asarray(action, dtype=float).reshape(3))
-        vx_b, vy_b, omega = (float(v) for v in kin.forward(limit * fraction))
-        x, y, theta = env.pose.tolist()
+        vx_b, vy_b, omega = (float(v) for v in kinematics.forward(limit * fraction))
+        x, y, theta = pose
         c, s = math.cos(theta), math.sin(theta)
         vx, vy = c * vx_b - s * vy_b, s * vx_b + c * vy_b
-        constraints = self.constraints(x, y)
+        constraints = self.constraints(x, y, world, dt)
         if all(nx * vx + ny * vy >= b - _SLACK for nx, ny, b in constraints):
             return action
         self.interventions += 1
         allowed = _closest_allowed(vx, vy, constraints)
         ux, uy = allowed if allowed is not None else (0.0, 0.0)
-        wheels = kin.inverse_one(c * ux + s * uy, -s * ux + c * uy, omega)
+        wheels = kinematics.inverse_one(c * ux + s * uy, -s * ux + c * uy, omega)
         peak = max(abs(w) for w in wheels)
         scale = limit / peak if peak > limit else 1.0
         filtered = action_def.action_for(np.array([w * scale / limit for w in wheels]))
         return np.clip(filtered, -1.0, 1.0)
+
+    def record(self) -> dict[str, float]:
+        """Settings and counts, as an evaluation record keeps them."""
+        return {
+            "margin": self.margin,
+            "rate": self.rate,
+            "steps": self.steps,
+            "interventions": self.interventions,
+        }

@@ -1,5 +1,7 @@
 """``python -m omniexp.report.compare RUN... --against RUN... [--episodes FILE...] [--by line]``:
 two sets of runs on the same episodes, as a paired difference with its uncertainty.
+``--against-episodes FILE...`` reads other records for the baseline (the same runs
+evaluated another way on the same draws, e.g. without ``--safety-filter``).
 
 A screen judges a candidate's runs against a baseline's on one draw of episodes (each run's
 ``omniexp.evaluate`` record ``--episodes``, or its own ``test_episodes.jsonl``); several
@@ -205,6 +207,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--against", nargs="+", required=True, help="the baseline's run folders (or parents)"
     )
     add_episode_options(parser, by="all", pooled=True)
+    parser.add_argument(
+        "--against-episodes",
+        nargs="+",
+        metavar="FILE",
+        help="the baseline's records instead of --episodes' (e.g. the same runs evaluated "
+        "without --safety-filter); one per --episodes record, same draws",
+    )
     parser.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples")
     parser.add_argument("--seed", type=int, default=0, help="the bootstrap's seed")
     parser.add_argument("--out", type=Path, help="also write the table as JSON here")
@@ -225,9 +234,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ReportError(f"--resamples: must be >= 100, got {args.resamples}")
         if args.out is not None and args.out.exists():
             raise ReportError(f"--out: {args.out} exists; choose another file")
+        against_episodes = args.against_episodes or args.episodes
+        if args.against_episodes and len(args.against_episodes) != len(args.episodes or []):
+            raise ReportError(
+                "--against-episodes: one record per --episodes record, got "
+                f"{len(args.against_episodes)} for {len(args.episodes or [])}"
+            )
         candidate, keys = read_set(_run_dirs(args.paths), args.episodes, args.by, args.near, "runs")
         baseline, base_keys = read_set(
-            _run_dirs(args.against), args.episodes, "all", args.near, "--against"
+            _run_dirs(args.against), against_episodes, "all", args.near, "--against"
         )
         if base_keys != keys:
             raise ReportError(
@@ -250,6 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "candidate": [str(d) for d in candidate.runs],
             "baseline": [str(d) for d in baseline.runs],
             "episodes": args.episodes,
+            "against_episodes": against_episodes,
             "by": args.by,
             "resamples": args.resamples,
             "seed": args.seed,

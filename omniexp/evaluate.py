@@ -2,7 +2,8 @@
 
 ``python -m omniexp.evaluate RUN_DIR... [--policy best|last|last_target] [--episodes N]
 [--layouts A:B] [--seed S] [--controller reference] [--episodes-from RUN] [--paper-episode]
-[--critic-search M] [--safety-filter [--safety-margin M] [--safety-rate G]] [--out PATH]
+[--critic-search M] [--safety-filter [--safety-margin M] [--safety-rate G] | --no-safety-filter]
+[--out PATH]
 [--draw-failures DIR]``
 
 ``python -m omniexp.evaluate [RUN_DIR | CONFIG.yaml] --sb3 MODEL.zip [...]``
@@ -35,11 +36,13 @@ candidates around and beside it (:class:`omniexp.agents.search.CriticSearch`: on
 policy improvement, deterministic; TD3 / DDPG), the critic from ``checkpoints/last.pt`` or
 from an :data:`ACTORS_FILE` that holds it; the policy is recorded as
 ``<policy>+critic_search<M>`` and the default file is ``evaluation_critic_search.json``.
-``--safety-filter`` wraps whatever acts (policy, critic search, SB3 model or reference
-controller) in :class:`omniexp.controllers.safety.SafetyFilter`: the closest action that
-closes at most ``--safety-rate`` of any gap to an obstacle or wall in one step, keeping
-``--safety-margin`` m; recorded as ``<policy>+safety_filter`` with the count of changed
-actions, default file ``evaluation[_reference]_safety_filter.json``.
+``--safety-filter`` puts :class:`omniexp.env.safety.SafetyFilter` into the evaluation env, so
+whatever acts (policy, critic search, SB3 model or reference controller) passes it: the
+closest action that closes at most ``--safety-rate`` of any gap to an obstacle or wall in
+one step, keeping ``--safety-margin`` m; recorded as ``<policy>+safety_filter`` with the
+count of changed actions, default file ``evaluation[_reference]_safety_filter.json``. A run
+trained with ``env.safety_filter.enabled`` is evaluated with its own filter by default;
+``--no-safety-filter`` takes it out (``evaluation[_reference]_no_safety_filter.json``).
 ``--controller reference`` drives the classical reference controller
 (omniexp/controllers/reference.py, the floor) on exactly the same episodes instead, ending
 on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
@@ -404,7 +407,7 @@ def evaluate_run(
     paper_episode: bool = False,
     critic_search: int | None = None,
     before: Callable[[str | None, list[dict[str, Any]]], None] | None = None,
-    safety_filter: tuple[float, float] | None = None,
+    safety_filter: tuple[float, float] | bool | None = None,
 ) -> dict[str, Any]:
     """One run's evaluation record: what was evaluated on which episodes, the summary and
     the episodes. ``sb3``: that SB3 model on ``run_dir``'s episodes (a run folder or a
@@ -415,7 +418,7 @@ def evaluate_run(
     ``before(model, tasks)``: called with the SB3 model path (or None) and the episodes'
     tasks once they are drawn and before any is run, e.g. to refuse an output file.
     ``safety_filter``: (margin [m], rate) of a :class:`~omniexp.env.safety.SafetyFilter` put
-    into the env (a run trained with ``env.safety_filter.enabled`` has its own)."""
+    into the env; False: none; None: the config's own (``env.safety_filter``)."""
     cfg = _load_config(run_dir)
     if episodes_from is not None:
         cfg = with_episodes_of(cfg, _load_config(episodes_from))
@@ -472,7 +475,9 @@ def evaluate_run(
             greedy, q = load_policy_and_critic(run_dir, cfg, obs_shape[0], act_shape[0], which)
             policy = SearchPolicy(greedy, CriticSearch(q, act_shape[0], critic_search))
             which = f"{which}+critic_search{critic_search}"
-    if safety_filter is not None:  # into the env: whatever acts passes it
+    if safety_filter is False:
+        env.safety_filter = None
+    elif isinstance(safety_filter, tuple):  # into the env: whatever acts passes it
         SafetyFilter.check(env.action_def)
         env.safety_filter = SafetyFilter(*safety_filter)
     if env.safety_filter is not None:
@@ -538,13 +543,15 @@ def _out_path(
     episodes_from: Path | None = None,
     paper_episode: bool = False,
     critic_search: int | None = None,
-    safety_filter: bool = False,
+    safety_filter: bool | None = None,
 ) -> Path:
     name = "evaluation_reference.json" if controller == "reference" else "evaluation.json"
     if critic_search is not None:
         name = "evaluation_critic_search.json"
-    if safety_filter:
-        name = name.replace(".json", "_safety_filter.json")
+    if safety_filter is not None:
+        name = name.replace(
+            ".json", "_safety_filter.json" if safety_filter else "_no_safety_filter.json"
+        )
     if paper_episode:
         name = name.replace(".json", "_paper_episode.json")
     if episodes_from is not None:  # never the run's own evaluation file
@@ -623,10 +630,16 @@ def main(argv: list[str] | None = None) -> int:
         metavar="M",
         help="act with the critic's best of the policy's action and M random candidates",
     )
-    parser.add_argument(
+    shield = parser.add_mutually_exclusive_group()
+    shield.add_argument(
         "--safety-filter",
         action="store_true",
-        help="keep whatever acts off obstacles and walls (omniexp/controllers/safety.py)",
+        help="keep whatever acts off obstacles and walls (omniexp/env/safety.py)",
+    )
+    shield.add_argument(
+        "--no-safety-filter",
+        action="store_true",
+        help="without the filter a run was trained with (env.safety_filter.enabled)",
     )
     parser.add_argument(
         "--safety-margin", type=float, default=0.02, help="its clearance [m] (0.02)"
@@ -694,6 +707,8 @@ def main(argv: list[str] | None = None) -> int:
     register_resolvers()
     if draw is not None:
         draw.mkdir(parents=True, exist_ok=True)
+    shield_choice = True if args.safety_filter else False if args.no_safety_filter else None
+    shield_setting = (args.safety_margin, args.safety_rate) if args.safety_filter else shield_choice
     summaries = []
     print("| run | policy | " + " | ".join(COLUMNS) + " |")
     print("|---" * (len(COLUMNS) + 2) + "|")
@@ -704,7 +719,7 @@ def main(argv: list[str] | None = None) -> int:
             return _out_path(
                 run_dir, args.out, several, args.controller, model,
                 args.episodes_from, args.paper_episode, args.critic_search,
-                args.safety_filter,
+                shield_choice,
             )  # fmt: skip
 
         def keep(model: str | None, tasks: list[dict[str, Any]]) -> None:
@@ -715,7 +730,7 @@ def main(argv: list[str] | None = None) -> int:
             record = evaluate_run(
                 run_dir, args.policy, args.episodes, layouts, args.seed, args.controller,
                 args.sb3, args.episodes_from, draw, args.paper_episode, args.critic_search,
-                keep, (args.safety_margin, args.safety_rate) if args.safety_filter else None,
+                keep, shield_setting,
             )  # fmt: skip
             path = out_path(record.get("model"))
             tmp = path.with_name(f".{path.name}.tmp")

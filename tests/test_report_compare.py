@@ -189,3 +189,26 @@ def test_several_records_are_pooled_one_after_the_other(tmp_path: Path, capsys) 
     assert "| all (4) | within_goal | 75.00% | 0.00% | +75.00 |" in capsys.readouterr().out
     assert compare.main([*args, "evaluation_fresh_seed9.json"]) == 2
     assert "evaluation_fresh_seed9.json does not exist" in capsys.readouterr().err
+
+
+def test_the_baseline_can_read_other_records_of_the_same_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--against-episodes``: the same runs evaluated two ways (e.g. with and without the
+    safety filter), compared episode by episode."""
+    run = make_run(tmp_path / "r0", ["goal", "goal", "goal", "goal"])
+    rows = [
+        episode(line, o)
+        for line, o in zip(LINES, ["collision", "out", "goal", "goal"], strict=True)
+    ]
+    (run / "evaluation_plain.json").write_text(json.dumps({"episodes": rows}))
+    out = tmp_path / "table.json"
+    args = [str(run), "--against", str(run), "--episodes", RECORD, "--resamples", "200"]
+    assert (
+        compare.main([*args, "--against-episodes", "evaluation_plain.json", "--out", str(out)]) == 0
+    )
+    table = rows_by(json.loads(out.read_text())["rows"])
+    assert table[("all", "unsafe")]["difference"] == pytest.approx(-0.5)
+    assert table[("all", "within_goal")]["difference"] == pytest.approx(0.5)
+    assert compare.main([*args, "--against-episodes", "a.json", "b.json"]) == 2
+    assert "--against-episodes: one record per --episodes record" in capsys.readouterr().err

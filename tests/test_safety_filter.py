@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
-from test_trainer import compose_tiny
+from test_trainer import compose_tiny, run_tiny
 from test_vector_env import actions_for
 
 from omniexp.build import ConfigError, make_env, make_vector_env
@@ -17,6 +19,7 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import run_episode
 from omniexp.env.safety import SafetyFilter, _closest_allowed
 from omniexp.env.terminations import OnCollision, OnOutOfMap
+from omniexp.evaluate import main as evaluate_main
 
 
 def safety_rules() -> dict:
@@ -167,3 +170,20 @@ def test_the_config_key_puts_it_into_every_robot_of_the_vector_env() -> None:
 def test_a_bad_config_value_is_one_line_naming_the_key() -> None:
     with pytest.raises(ConfigError, match=r"env.safety_filter.rate: must be in \(0, 1\]"):
         validate(compose_tiny("env.safety_filter.enabled=true", "env.safety_filter.rate=2"))
+
+
+def test_a_run_trained_with_the_filter_is_tested_and_evaluated_with_it(tmp_path: Path) -> None:
+    """``env.safety_filter.enabled``: the run's own test set has no unsafe end, evaluate
+    uses the run's filter by default and takes it out with ``--no-safety-filter``."""
+    run_dir = tmp_path / "run"
+    metrics = run_tiny(
+        run_dir, *RANDOM_TASKS[:4], "env.num_envs=2", "env.safety_filter.enabled=true"
+    )
+    assert metrics["test_collision_rate"] == metrics["test_out_of_map_rate"] == 0.0
+    assert evaluate_main([str(run_dir), "--episodes", "4"]) == 0
+    own = json.loads((run_dir / "evaluation.json").read_text())
+    assert own["policy"].endswith("+safety_filter") and own["safety_filter"]["steps"] > 0
+    assert evaluate_main([str(run_dir), "--episodes", "4", "--no-safety-filter"]) == 0
+    bare = json.loads((run_dir / "evaluation_no_safety_filter.json").read_text())
+    assert bare["safety_filter"] is None and not bare["policy"].endswith("+safety_filter")
+    assert [e["start"] for e in bare["episodes"]] == [e["start"] for e in own["episodes"]]

@@ -305,6 +305,10 @@ ANY_POSE_A42 = [*ANY_POSE_A41, "state.sense_walls=true"]
 #: a27 sensing the clearance along the line to the target: 17 of a27's 21 colliding
 #: squeezes were between two sensed obstacles, whose sizes (so the gap) the state lacks
 ANY_POSE_A43 = [*ANY_POSE_A27, "state.sense_ahead=true"]
+#: a27 trained inside the safety filter (omniexp/env/safety.py): behind the filter a27's
+#: policies never crash but stall in 4.1% of the episodes; inside it a policy can learn
+#: where the filter lets it slide past an obstacle
+ANY_POSE_A44 = [*ANY_POSE_A27, "env.safety_filter.enabled=true"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -423,6 +427,7 @@ REPRODUCE = [
     ("any_pose_a41", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A41, "seed=range(0,2)"]),
     ("any_pose_a42", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A42, "seed=range(0,2)"]),
     ("any_pose_a43", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A43, "seed=range(0,2)"]),
+    ("any_pose_a44", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A44, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

@@ -187,3 +187,33 @@ def test_a_run_trained_with_the_filter_is_tested_and_evaluated_with_it(tmp_path:
     bare = json.loads((run_dir / "evaluation_no_safety_filter.json").read_text())
     assert bare["safety_filter"] is None and not bare["policy"].endswith("+safety_filter")
     assert [e["start"] for e in bare["episodes"]] == [e["start"] for e in own["episodes"]]
+
+
+def test_only_obstacles_within_reach_change_an_action() -> None:
+    """Random poses and actions on random layouts: the filter's action equals its action on
+    the world with only the obstacles within :meth:`SafetyFilter.reach` of the disc (and
+    none where even those are out of reach); the reach is 0.16 m for the defaults."""
+    from omniexp.sim.world import World
+
+    env = OmniPoseEnv(layout_seed=3)
+    shield = SafetyFilter()
+    reach = shield.reach(env.kinematics, env.dt)
+    assert reach == pytest.approx(0.02 + 0.4189 * 0.1 / 0.3, abs=1e-3)
+    rng = np.random.default_rng(0)
+    world = env.world
+    changed = 0
+    for _ in range(3000):
+        x, y = rng.uniform(0.2, 9.8, 2)
+        if world.obstacle_clearance(np.array([[x, y]]))[0] < 0:
+            continue
+        action = rng.uniform(-1, 1, 3)
+        pose = (float(x), float(y), float(rng.uniform(-np.pi, np.pi)))
+        full = shield(pose, action, world, env.kinematics, env.action_def, env.dt)
+        gaps = np.hypot(world.obstacles[:, 0] - x, world.obstacles[:, 1] - y)
+        near = world.obstacles[gaps - world.obstacles[:, 2] - world.robot_radius < reach]
+        local = World(width=world.width, height=world.height, obstacles=near)
+        np.testing.assert_array_equal(
+            full, shield(pose, action, local, env.kinematics, env.action_def, env.dt)
+        )
+        changed += full is not action
+    assert changed > 0

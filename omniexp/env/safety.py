@@ -21,7 +21,11 @@ limit, all three are scaled by one factor, which stays allowed (the allowed set 
 and holds v = 0). An action that already satisfies every constraint passes unchanged.
 
 Like the reference controller the filter is privileged: it reads the env's true pose and
-obstacles, not the observation. It does not plan: where a gap is narrower than the robot it
+obstacles, not the observation. It needs them only near the robot: a constraint can bind only
+where ``rate * h / dt`` is below the robot's top speed, so an obstacle or wall farther than
+:meth:`SafetyFilter.reach` from the robot's disc (0.16 m for the defaults and the paper's
+robot: 0.42 m/s, dt = 0.1 s) never changes an action; a short-range sensor that gives the
+nearby surfaces would do. It does not plan: where a gap is narrower than the robot it
 stops the robot at the gap, and the episode can end at the step limit instead of in a
 collision.
 
@@ -100,6 +104,14 @@ class SafetyFilter:
             raise ValueError(
                 f"env.safety_filter: needs the wheel_speeds action, got {type(action_def).__name__}"
             )
+
+    def reach(self, kinematics: Kinematics, dt: float) -> float:
+        """Distance [m] from the robot's disc beyond which no obstacle or wall changes an
+        action: ``margin + top speed * dt / rate``."""
+        corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)])
+        velocity = kinematics.forward(kinematics.wheel_limit * corners)
+        top_speed = float(np.hypot(velocity[:, 0], velocity[:, 1]).max())
+        return self.margin + top_speed * dt / self.rate
 
     def constraints(self, x: float, y: float, world: World, dt: float) -> list[Constraint]:
         """The constraints of the module docstring at position (x, y) [m], step ``dt`` [s]."""

@@ -196,10 +196,7 @@ class ReferenceController:
         c, s = math.cos(theta), math.sin(theta)
         omega = self.k_orientation * wrap(float(env.target[2]) - theta)
         wheels = env.kinematics.inverse_one(c * vx + s * vy, -s * vx + c * vy, omega)
-        limit = env.kinematics.wheel_limit
-        peak = max(abs(w) for w in wheels)
-        scale = limit / peak if peak > limit else 1.0
-        fraction = np.array([w * scale / limit for w in wheels])
+        fraction = env.kinematics.fraction_within_limit(wheels)
         action_def = env.action_def
         action = (
             action_def.action_for(fraction) if isinstance(action_def, WheelSpeeds) else fraction

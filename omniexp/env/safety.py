@@ -159,9 +159,7 @@ class SafetyFilter:
         allowed = _closest_allowed(vx, vy, constraints)
         ux, uy = allowed if allowed is not None else (0.0, 0.0)
         wheels = kinematics.inverse_one(c * ux + s * uy, -s * ux + c * uy, omega)
-        peak = max(abs(w) for w in wheels)
-        scale = limit / peak if peak > limit else 1.0
-        filtered = action_def.action_for(np.array([w * scale / limit for w in wheels]))
+        filtered = action_def.action_for(kinematics.fraction_within_limit(wheels))
         return np.clip(filtered, -1.0, 1.0)
 
     def record(self) -> dict[str, float]:

@@ -158,6 +158,14 @@ class Kinematics:
             g * vx + h * vy + i * omega,
         )
 
+    def fraction_within_limit(self, wheels: tuple[float, float, float]) -> np.ndarray:
+        """Wheel speeds [rad/s] as fractions of the limit, shape (3,): all three scaled by one
+        factor where one exceeds the limit, which keeps the body velocity's direction."""
+        limit = self.wheel_limit
+        peak = max(abs(w) for w in wheels)
+        scale = limit / peak if peak > limit else 1.0
+        return np.array([w * scale / limit for w in wheels])
+
     def step_one(
         self, pose: tuple[float, float, float], wheels: tuple[float, float, float], dt: float
     ) -> tuple[float, float, float]:

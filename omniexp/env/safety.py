@@ -34,7 +34,8 @@ It is part of the env when ``env.safety_filter.enabled`` (:class:`OmniPoseEnv`'s
 and 7, and the agent's stored action is the one it chose (the filter is part of the
 transition). ``python -m omniexp.evaluate RUN --safety-filter`` puts it into the
 evaluation env of a run trained without it. The vector env calls the same scalar code per
-robot (no batched form: 16 robots cost ~0.3 ms a step).
+robot (no batched form): in Python that roughly doubles its step at N = 16 robots, a few
+percent of a training run's time.
 """
 
 from __future__ import annotations

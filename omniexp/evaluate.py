@@ -642,10 +642,10 @@ def main(argv: list[str] | None = None) -> int:
         help="without the filter a run was trained with (env.safety_filter.enabled)",
     )
     parser.add_argument(
-        "--safety-margin", type=float, default=0.02, help="its clearance [m] (0.02)"
+        "--safety-margin", type=float, help="with --safety-filter: its clearance [m] (0.02)"
     )
     parser.add_argument(
-        "--safety-rate", type=float, default=0.3, help="its share of a gap per step (0.3)"
+        "--safety-rate", type=float, help="with --safety-filter: its share of a gap per step (0.3)"
     )
     parser.add_argument(
         "--draw-failures",
@@ -675,6 +675,17 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError(
                     "--critic-search: searches an omniexp run's critic; drop --controller / --sb3"
                 )
+        shield_options = [
+            f"--safety-{k}" for k in ("margin", "rate") if getattr(args, f"safety_{k}") is not None
+        ]
+        if shield_options and not args.safety_filter:
+            raise ConfigError(
+                f"{', '.join(shield_options)}: set the filter's shape; add --safety-filter"
+            )
+        if args.safety_margin is None:
+            args.safety_margin = SafetyFilter().margin
+        if args.safety_rate is None:
+            args.safety_rate = SafetyFilter().rate
         if args.safety_margin < 0:
             raise ConfigError(f"--safety-margin: must be >= 0 m, got {args.safety_margin}")
         if not 0 < args.safety_rate <= 1:

@@ -132,6 +132,11 @@ def test_layouts_spread_the_episodes_evenly(run: tuple[Path, dict], tmp_path: Pa
         (["--paper-episode", "--seed", "0"], "error: --paper-episode: one fixed episode; drop"),
         (["--safety-filter", "--safety-rate", "0"], "error: --safety-rate: must be in (0, 1]"),
         (["--safety-filter", "--safety-margin", "-1"], "error: --safety-margin: must be >= 0 m"),
+        (["--safety-rate", "0.5"], "error: --safety-rate: set the filter's shape; add --safety"),
+        (
+            ["--no-safety-filter", "--safety-margin", "0.1"],
+            "error: --safety-margin: set the filter's shape; add --safety-filter",
+        ),
     ],
 )
 def test_bad_arguments_are_one_line_errors(

@@ -217,3 +217,132 @@ def test_only_obstacles_within_reach_change_an_action() -> None:
         )
         changed += full is not action
     assert changed > 0
+
+
+PENALTY = "+reward.terms.safety={_target_:omniexp.env.rewards.SafetyInterventionPenalty,c:10.0}"
+
+
+def test_the_penalty_charges_each_change_the_filter_made() -> None:
+    """``SafetyInterventionPenalty``: ``-c |f(a) - f(filter(a))|`` on the steps the filter
+    changed (``info["safety_intervention"]``, wheel-speed fractions) and 0 on the others."""
+    from omniexp.env.rewards import SafetyInterventionPenalty
+
+    env = OmniPoseEnv(
+        obstacles=[[5.0, 2.0, 1.0]],
+        start=(2.0, 2.0, 0.3),
+        target=(8.0, 8.0, 0.0),
+        terminations=safety_rules(),
+        rewards={"safety": SafetyInterventionPenalty(c=10.0)},
+        max_episode_steps=300,
+        safety_filter=SafetyFilter(),
+    )
+    policy = heading_policy(env, 0.0)  # full speed into the obstacle
+    obs, _ = env.reset()
+    changes = []
+    for _ in range(120):
+        pose = env.pose
+        action = policy(obs)
+        filtered = env.safety_filter(
+            tuple(pose), action, env.world, env.kinematics, env.action_def, env.dt
+        )
+        obs, reward, *_, info = env.step(action)
+        want = math.dist(action.astype(float).tolist(), np.asarray(filtered).tolist())
+        assert info["safety_intervention"] == pytest.approx(want, abs=1e-12)
+        assert reward == info["reward_terms"]["safety"] == -10.0 * info["safety_intervention"]
+        changes.append(info["safety_intervention"])
+    assert changes[0] == 0.0 and max(changes) > 0.5  # free at first, then pushing on the disc
+    assert 2 * sum(c > 0 for c in changes) == env.safety_filter.interventions  # ours + env's
+
+
+def test_the_penalty_without_the_filter_is_a_one_line_error() -> None:
+    with pytest.raises(ConfigError, match=r"reward.terms.safety: charges for the safety filter"):
+        make_env(compose_tiny(*RANDOM_TASKS, "reward=shaped", PENALTY))
+
+
+def test_the_vector_env_charges_each_robot_as_its_scalar_env() -> None:
+    """Rewards and changes of every robot equal its scalar env's, across autoresets."""
+    n, seed = 4, 5
+    cfg = compose_tiny(*RANDOM_TASKS, "reward=shaped", "env.safety_filter.enabled=true", PENALTY)
+    vec = make_vector_env(cfg, n)
+    actions = actions_for(vec.robots[0], 120, n, seed=2)
+    vec.reset(seed=seed)
+    steps = [vec.step(a) for a in actions]
+    assert sum((s[4]["safety_intervention"] > 0).sum() for s in steps) > 0
+    for i in range(n):
+        single = make_env(cfg)
+        single.reset(seed=seed + i)
+        done = False
+        for t, a in enumerate(actions[:, i]):
+            if done:
+                single.reset()
+                done = False
+                continue
+            _, reward, terminated, truncated, info = single.step(a)
+            # rewards to rtol 1e-12 as in test_vector_env.py (batched terms round differently)
+            assert steps[t][1][i] == pytest.approx(reward, rel=1e-12, abs=1e-12), (i, t)
+            assert steps[t][4]["safety_intervention"][i] == info["safety_intervention"]
+            done = terminated or truncated
+
+
+def test_relabelled_copies_keep_the_penalty(tmp_path: Path) -> None:
+    """HER's copies are charged as the env charged the step (the change does not depend on
+    the target), and a run with the penalty and relabelling resumes bit for bit."""
+    from omniexp.train.hindsight import Hindsight
+
+    cfg = compose_tiny(*RANDOM_TASKS, "reward=shaped", "env.safety_filter.enabled=true", PENALTY)
+    from omniexp.env.tasks import Task
+
+    env = make_env(cfg)
+    disc = np.array([[5.0, 5.0, 1.0]])
+    obs, _ = env.reset(options={"task": Task(np.array([3.3, 5, 0]), np.array([8, 8, 0]), disc, 0)})
+    her, policy = Hindsight(env, 2), heading_policy(env, 0.0)  # into the disc
+    for _ in range(40):
+        action = policy(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        her.record(action, info)
+        if terminated or truncated:
+            break
+    charged = [t for t, c in enumerate(her.interventions) if c > 0]
+    assert charged
+    t = charged[0]
+    copy = her._transition(env.path, t, env.path[-1])
+    assert copy.intervention == her.interventions[t]
+    assert env.rewards["safety"](copy) == -10.0 * her.interventions[t]
+    state = her.state_dict()
+    again = Hindsight(env, 2)
+    again.load_state_dict(state)
+    assert again.interventions == her.interventions
+    del state["interventions"]  # a checkpoint from before the penalty
+    again.load_state_dict(state)
+    assert again.interventions == [0.0] * len(her.actions)
+
+
+def test_a_run_with_the_penalty_and_relabelling_resumes_bit_for_bit(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from test_trainer import run_killed_and_resumed
+
+    overrides = [
+        *RANDOM_TASKS,
+        "reward=shaped",
+        "termination=pose_reached",
+        "env.safety_filter.enabled=true",
+        PENALTY,
+        "agent.her.goals=2",
+        "env.num_envs=2",
+        "trainer.checkpoint_interval=50",
+    ]
+    got, want = run_killed_and_resumed(tmp_path, monkeypatch, overrides, 250)
+    assert got == want
+
+
+def test_the_vector_env_leaves_the_callers_actions_alone() -> None:
+    cfg = compose_tiny(*RANDOM_TASKS, "env.safety_filter.enabled=true")
+    vec = make_vector_env(cfg, 3)
+    actions = actions_for(vec.robots[0], 40, 3, seed=2).astype(float)
+    given = actions.copy()
+    vec.reset(seed=5)
+    for a in actions:
+        vec.step(a)
+    assert vec.safety_filter.interventions > 0
+    np.testing.assert_array_equal(actions, given)

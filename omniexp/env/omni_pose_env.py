@@ -18,6 +18,7 @@ from omniexp.env.rewards import (
     OrientationPenalty,
     OutOfMapPenalty,
     RewardTerm,
+    SafetyInterventionPenalty,
     TargetRegionBonus,
 )
 from omniexp.env.safety import SafetyFilter
@@ -308,6 +309,12 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             SafetyFilter.check(self.action_def)
         self.safety_filter = safety_filter
         self.rewards = dict(rewards) if rewards is not None else paper_rewards(self.d0)
+        for name, term in self.rewards.items():
+            if isinstance(term, SafetyInterventionPenalty) and safety_filter is None:
+                raise ValueError(
+                    f"reward.terms.{name}: charges for the safety filter's changes; "
+                    "set env.safety_filter.enabled=true"
+                )
         self.terminations = dict(terminations) if terminations is not None else paper_terminations()
         self.observation_space = self.state_def.bind(self.world)
         self.action_space = self.action_def.space(self.kinematics)
@@ -440,10 +447,13 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         prev = self._pose
         prev_array = self._pose_array
+        intervention = 0.0
         if self.safety_filter is not None:
+            chosen = action
             action = self.safety_filter(
                 prev, action, self.world, self.kinematics, self.action_def, self.dt
             )
+            intervention = self.safety_filter.change(self.action_def, chosen, action)
         pose, wheel_tuple = self.action_def.apply(prev, action, self.kinematics, self.dt)
         x, y, theta = pose
         tx, ty, ttheta = self._target_floats
@@ -470,6 +480,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             wheel_speeds=wheels,
             step=self._steps,
             world=self.world,
+            intervention=intervention,
         )
         terms = {name: term(t) for name, term in self.rewards.items()}
         reward = self.reward_scale * sum(terms.values())
@@ -489,6 +500,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
             "wheel_speeds": wheels,
             "pose": self._pose_array,
             "termination": fired,
+            "safety_intervention": intervention,
         }
         obs = self.state_def.observe_floats(x, y, theta, self._target_floats)
         return obs, float(reward), terminated, truncated, info

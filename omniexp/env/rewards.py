@@ -177,3 +177,22 @@ class NearTargetPenalty(RewardTerm):
 
     def batch(self, t: TransitionBatch) -> np.ndarray:
         return np.where(t.distance <= self.radius, -self.c, 0.0)
+
+
+class SafetyInterventionPenalty(RewardTerm):
+    """``-c * |a - filter(a)|`` per step: pays for each action the safety filter had to change
+    (``env.safety_filter``; :attr:`Transition.intervention`, normalised wheel speeds), so
+    that a policy trained inside the filter learns to keep its constraints on its own
+    instead of leaning on it (not in the paper). 0 without a filter.
+    """
+
+    def __init__(self, c: float = 10.0) -> None:
+        self.c = _non_negative("c", c)
+
+    def __call__(self, t: Transition) -> float:
+        return -self.c * t.intervention
+
+    def batch(self, t: TransitionBatch) -> np.ndarray:
+        if t.intervention is None:
+            return np.zeros(len(t))
+        return -self.c * t.intervention

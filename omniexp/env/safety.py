@@ -32,7 +32,9 @@ collision.
 It is part of the env when ``env.safety_filter.enabled`` (:class:`OmniPoseEnv`'s
 ``safety_filter``): every action, in training and in evaluation, passes it before Eq. 1
 and 7, and the agent's stored action is the one it chose (the filter is part of the
-transition). ``python -m omniexp.evaluate RUN --safety-filter`` puts it into the
+transition); each step's change, :meth:`SafetyFilter.change`, is ``info["safety_intervention"]``
+and what :class:`~omniexp.env.rewards.SafetyInterventionPenalty` charges for.
+``python -m omniexp.evaluate RUN --safety-filter`` puts it into the
 evaluation env of a run trained without it. The vector env calls the same scalar code per
 robot (no batched form): in Python that roughly doubles its step at N = 16 robots, a few
 percent of a training run's time.
@@ -162,6 +164,17 @@ class SafetyFilter:
         wheels = kinematics.inverse_one(c * ux + s * uy, -s * ux + c * uy, omega)
         filtered = action_def.action_for(kinematics.fraction_within_limit(wheels))
         return np.clip(filtered, -1.0, 1.0)
+
+    @staticmethod
+    def change(action_def: ActionDefinition, action: np.ndarray, filtered: np.ndarray) -> float:
+        """How far the filter moved ``action`` (3,) to ``filtered`` (3,): the Euclidean
+        distance of their wheel speeds as fractions of the limit (0 for the action itself;
+        :attr:`~omniexp.env.transition.Transition.intervention`)."""
+        if filtered is action:
+            return 0.0
+        assert isinstance(action_def, WheelSpeeds)
+        before = action_def.wheel_fraction(np.asarray(action, dtype=float).reshape(3))
+        return math.dist(before.tolist(), action_def.wheel_fraction(filtered).tolist())
 
     def record(self) -> dict[str, float]:
         """Settings and counts, as an evaluation record keeps them."""

@@ -30,6 +30,9 @@ class Transition:
         step: index of this step in the episode, from 1.
         world: the episode's map (terms that need its obstacles read them here; ``None``
             where the record was built without one).
+        intervention: how far the safety filter moved the action, ``|a - filter(a)|`` (the
+            Euclidean norm over the 3 normalised wheel speeds, each in [-1, 1]); 0 where it
+            passed the action unchanged or the env has none (``env.safety_filter``).
     """
 
     prev_pose: np.ndarray
@@ -46,6 +49,7 @@ class Transition:
     wheel_speeds: np.ndarray
     step: int
     world: World | None = None
+    intervention: float = 0.0
 
     @property
     def prev_orientation_error(self) -> float:
@@ -64,6 +68,7 @@ class TransitionBatch:
     all of them (the fallback of terms and rules without a batched form). The arrays are
     not to be changed once built. ``worlds``: the robots' maps (robot i's is
     ``worlds.worlds[i]``), ``None`` where the batch was built without them.
+    ``intervention``: (N,) float64, the safety filter's change per robot (``None``: none).
     """
 
     prev_pose: np.ndarray
@@ -80,6 +85,7 @@ class TransitionBatch:
     wheel_speeds: np.ndarray
     step: np.ndarray
     worlds: WorldBatch | None = None
+    intervention: np.ndarray | None = None
     _scalar: list[Transition] = field(default_factory=list, repr=False, compare=False)
 
     def __len__(self) -> int:
@@ -114,4 +120,5 @@ class TransitionBatch:
             wheel_speeds=self.wheel_speeds[i].copy(),
             step=int(self.step[i]),
             world=None if self.worlds is None else self.worlds.worlds[i],
+            intervention=0.0 if self.intervention is None else float(self.intervention[i]),
         )

@@ -182,12 +182,17 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             actions[resetting] = 0.0
         a = action_array(actions, n, self._act_dim)
         prev = self._pose
+        intervention = np.zeros(n)
         if self.safety_filter is not None:
+            a = a.copy()  # action_array may return the caller's array: never write into it
             worlds, shield = self.worlds.worlds, self.safety_filter
             for i, (x, y, theta) in enumerate(prev.tolist()):
-                a[i] = shield(
-                    (x, y, theta), a[i], worlds[i], self.kinematics, self.action_def, self.dt
+                chosen = a[i]
+                filtered = shield(
+                    (x, y, theta), chosen, worlds[i], self.kinematics, self.action_def, self.dt
                 )
+                intervention[i] = shield.change(self.action_def, chosen, filtered)
+                a[i] = filtered
         pose, wheels = self.action_def.apply_batch(prev, a, self.kinematics, self.dt)
         x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
         target = self._target
@@ -210,6 +215,7 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             wheel_speeds=wheels,
             step=self._steps,
             worlds=self.worlds,
+            intervention=intervention,
         )
         terms = {name: term.batch(t) for name, term in self.rewards.items()}
         total = np.zeros(n)
@@ -237,6 +243,7 @@ class OmniPoseVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             "wheel_speeds": wheels,
             "pose": pose.copy(),
             "termination": fired,
+            "safety_intervention": intervention,
         }
         for key in list(info):
             info[f"_{key}"] = stepped

@@ -90,6 +90,7 @@ class Hindsight:
         self.actions: list[np.ndarray] = []
         self.flags: list[tuple[bool, bool]] = []  # (collided, out_of_map) per step
         self.wheels: list[np.ndarray] = []
+        self.interventions: list[float] = []  # the safety filter's change per step
 
     @property
     def enabled(self) -> bool:
@@ -102,6 +103,7 @@ class Hindsight:
             self.actions.append(np.array(action, dtype=np.float32))
             self.flags.append((bool(info["collision"]), bool(info["out_of_map"])))
             self.wheels.append(np.array(info["wheel_speeds"], dtype=float))
+            self.interventions.append(float(info.get("safety_intervention", 0.0)))
             if self.track_path:
                 self.poses.append(np.array(info["pose"], dtype=float))
 
@@ -202,16 +204,19 @@ class Hindsight:
             wheel_speeds=self.wheels[t],
             step=t + 1,
             world=self.env.world,
+            intervention=self.interventions[t],
         )
 
     def clear(self) -> None:
         self.actions, self.flags, self.wheels, self.poses = [], [], [], []
+        self.interventions = []
 
     def state_dict(self) -> dict[str, Any]:
         state = {
             "actions": [a.copy() for a in self.actions],
             "flags": np.array(self.flags, dtype=bool).reshape(-1, 2),
             "wheels": [w.copy() for w in self.wheels],
+            "interventions": np.array(self.interventions, dtype=float),
         }
         if self.track_path:
             state["poses"] = [p.copy() for p in self.poses]
@@ -221,4 +226,7 @@ class Hindsight:
         self.actions = [np.asarray(a, dtype=np.float32) for a in state["actions"]]
         self.flags = [(bool(c), bool(o)) for c, o in np.asarray(state["flags"]).tolist()]
         self.wheels = [np.asarray(w, dtype=float) for w in state["wheels"]]
+        # checkpoints from before the safety filter's penalty: no filter, no change
+        default = np.zeros(len(self.wheels))
+        self.interventions = np.asarray(state.get("interventions", default), float).tolist()
         self.poses = [np.asarray(p, dtype=float) for p in state.get("poses", [])]

@@ -51,6 +51,7 @@ ROBOT_INFO_KEYS = (
     "out_of_map",
     "wheel_speeds",
     "pose",
+    "safety_intervention",
 )
 
 

@@ -309,6 +309,10 @@ ANY_POSE_A43 = [*ANY_POSE_A27, "state.sense_ahead=true"]
 #: policies never crash but stall in 4.1% of the episodes; inside it a policy can learn
 #: where the filter lets it slide past an obstacle
 ANY_POSE_A44 = [*ANY_POSE_A27, "env.safety_filter.enabled=true"]
+ANY_POSE_A45 = [
+    *ANY_POSE_A44,
+    "+reward.terms.safety={_target_:omniexp.env.rewards.SafetyInterventionPenalty,c:10.0}",
+]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -428,6 +432,7 @@ REPRODUCE = [
     ("any_pose_a42", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A42, "seed=range(0,2)"]),
     ("any_pose_a43", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A43, "seed=range(0,2)"]),
     ("any_pose_a44", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A44, "seed=range(0,2)"]),
+    ("any_pose_a45", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A45, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

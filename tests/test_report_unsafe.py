@@ -71,6 +71,19 @@ def test_cli_finds_the_unsafe_ends_omniexp_evaluate_counts(tmp_path: Path, capsy
     assert all(r[8] == "edge" for r in rows if r[4].startswith("exit"))
     assert lines[-1].startswith(f"{len(expected)} unsafe ends in 60 episodes of 1 runs")
     assert unsafe.main([str(run), "--episodes", "0"]) == 2
+    # behind the safety filter (as omniexp.evaluate --safety-filter) none is left
+    assert unsafe.main([str(run), "--episodes", "30", "--seed", "2", "7", "--safety-filter"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == "no unsafe ends in 60 episodes of 1 runs"
+
+
+def test_the_draw_puts_in_or_takes_out_the_safety_filter(tmp_path: Path) -> None:
+    from omniexp.report.draw import run_draw
+
+    run = tmp_path / "run"
+    run_tiny(run, *ANY_POSE, "env.safety_filter.enabled=true", "env.safety_filter.rate=0.5")
+    assert run_draw(run, 2, 0)[1].safety_filter.rate == 0.5  # the run's own
+    assert run_draw(run, 2, 0, safety_filter=False)[1].safety_filter is None
+    assert run_draw(run, 2, 0, safety_filter=True)[1].safety_filter.rate == 0.3  # the default
 
 
 @pytest.mark.parametrize("module", ["unsafe", "stalls", "saturation", "foresight"])

@@ -11,20 +11,25 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.build import make_env
 from omniexp.env.omni_pose_env import OmniPoseEnv
+from omniexp.env.safety import SafetyFilter
 from omniexp.env.tasks import Task, episode_set
 from omniexp.report.load import ReportError
 
 
 def run_draw(
-    run_dir: Path, episodes: int | None, seed: int | None
+    run_dir: Path, episodes: int | None, seed: int | None, safety_filter: bool | None = None
 ) -> tuple[DictConfig, OmniPoseEnv, list[Task]]:
     """The run's config, its evaluation env and ``episodes`` test episodes drawn from
-    ``seed`` (defaults: the run's own ``trainer.test_episodes`` and ``trainer.test_seed``)."""
+    ``seed`` (defaults: the run's own ``trainer.test_episodes`` and ``trainer.test_seed``).
+    ``safety_filter``: True puts the default :class:`SafetyFilter` into the env, False takes
+    the run's out, None keeps the config's (``env.safety_filter``), as ``omniexp.evaluate``."""
     if not (run_dir / "resolved_config.yaml").is_file():
         raise ReportError(f"{run_dir}: no resolved_config.yaml")
     cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
     assert isinstance(cfg, DictConfig)
     env = make_env(cfg, evaluation=True)
+    if safety_filter is not None:
+        env.safety_filter = SafetyFilter() if safety_filter else None
     t = cfg.trainer
     tasks = episode_set(
         env.task_distribution,
@@ -41,7 +46,8 @@ def add_draw_options(
 ) -> None:
     """``--policy`` (default ``last_target``), ``--episodes`` (default ``episodes``, None: the
     test set's) and ``--seed``: the draw (default the test set's); ``several``: one or more
-    draws, ``args.seed`` a list (``[None]`` by default)."""
+    draws, ``args.seed`` a list (``[None]`` by default). ``--safety-filter`` /
+    ``--no-safety-filter``: ``args.safety_filter`` True / False (None: the run's own)."""
     parser.add_argument("--policy", default="last_target", help="last | last_target | best")
     default = "the test set's" if episodes is None else str(episodes)
     parser.add_argument("--episodes", type=int, default=episodes, help=f"per draw ({default})")
@@ -51,6 +57,21 @@ def add_draw_options(
         )
     else:
         parser.add_argument("--seed", type=int, default=None, help="draw seed (the test set's)")
+    shield = parser.add_mutually_exclusive_group()
+    shield.add_argument(
+        "--safety-filter",
+        action="store_const",
+        const=True,
+        default=None,
+        help="with the default safety filter (omniexp/env/safety.py)",
+    )
+    shield.add_argument(
+        "--no-safety-filter",
+        dest="safety_filter",
+        action="store_const",
+        const=False,
+        help="without the filter a run was trained with (env.safety_filter.enabled)",
+    )
 
 
 def check_draw_options(args: argparse.Namespace) -> None:

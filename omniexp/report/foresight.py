@@ -156,6 +156,7 @@ def run_foresight(
     seeds: Sequence[int | None],
     steps: int,
     samples: int,
+    safety_filter: bool | None = None,
 ) -> Foresight:
     """Load the run's actor and critic and measure them on the draws of ``seeds`` (see the
     module docstring)."""
@@ -164,7 +165,7 @@ def run_foresight(
     from omniexp.evaluate import load_policy_and_critic
 
     torch.set_num_threads(1)
-    cfg, env, tasks = run_draw(run_dir, episodes, seeds[0])
+    cfg, env, tasks = run_draw(run_dir, episodes, seeds[0], safety_filter)
     for seed in seeds[1:]:
         tasks += run_draw(run_dir, episodes, seed)[2]
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
@@ -219,7 +220,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                 low = 2 if key == "samples" else 1
                 raise ReportError(f"--{key}: must be >= {low}, got {value}")
         rows = [
-            (d, run_foresight(d, args.policy, args.episodes, args.seed, args.steps, args.samples))
+            (
+                d,
+                run_foresight(
+                    d,
+                    args.policy,
+                    args.episodes,
+                    args.seed,
+                    args.steps,
+                    args.samples,
+                    args.safety_filter,
+                ),
+            )
             for d in run_folders(args.paths)
         ]
     except (ReportError, *USER_ERRORS) as exc:

@@ -59,7 +59,13 @@ def summarize(u: np.ndarray, dq_da: np.ndarray | None) -> Saturation:
     )
 
 
-def run_saturation(run_dir: Path, policy_name: str, episodes: int, seed: int | None) -> Saturation:
+def run_saturation(
+    run_dir: Path,
+    policy_name: str,
+    episodes: int,
+    seed: int | None,
+    safety_filter: bool | None = None,
+) -> Saturation:
     """Drive the run's policy greedily and measure it (see the module docstring)."""
     import torch
 
@@ -67,7 +73,7 @@ def run_saturation(run_dir: Path, policy_name: str, episodes: int, seed: int | N
     from omniexp.evaluate import load_actor, load_agent, select_actor
 
     torch.set_num_threads(1)
-    cfg, env, tasks = run_draw(run_dir, episodes, seed)
+    cfg, env, tasks = run_draw(run_dir, episodes, seed, safety_filter)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
     critic = None
     if (run_dir / "checkpoints" / "last.pt").is_file():
@@ -134,7 +140,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         check_draw_options(args)
         run_dirs = run_folders(args.paths)
-        rows = [(d, run_saturation(d, args.policy, args.episodes, args.seed)) for d in run_dirs]
+        rows = [
+            (d, run_saturation(d, args.policy, args.episodes, args.seed, args.safety_filter))
+            for d in run_dirs
+        ]
     except (ReportError, *USER_ERRORS) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

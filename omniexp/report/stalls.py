@@ -175,7 +175,12 @@ def draw_value_map(
 
 
 def run_stalls(
-    run_dir: Path, policy_name: str, episodes: int | None, seed: int | None, draw: Path | None
+    run_dir: Path,
+    policy_name: str,
+    episodes: int | None,
+    seed: int | None,
+    draw: Path | None,
+    safety_filter: bool | None = None,
 ) -> list[Stall]:
     """The stalls of one run on the draw (see the module docstring)."""
     import torch
@@ -184,7 +189,7 @@ def run_stalls(
     from omniexp.evaluate import load_actor, load_agent, select_actor
 
     torch.set_num_threads(1)
-    cfg, env, tasks = run_draw(run_dir, episodes, seed)
+    cfg, env, tasks = run_draw(run_dir, episodes, seed, safety_filter)
     t = cfg.trainer
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
     q = None
@@ -289,7 +294,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows = [
             (d, s)
             for d in run_dirs
-            for s in run_stalls(d, args.policy, args.episodes, args.seed, args.draw)
+            for s in run_stalls(
+                d, args.policy, args.episodes, args.seed, args.draw, args.safety_filter
+            )
         ]
     except (ReportError, *USER_ERRORS) as exc:
         print(f"error: {exc}", file=sys.stderr)

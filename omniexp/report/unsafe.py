@@ -1,5 +1,6 @@
-"""``python -m omniexp.report.unsafe RUN... [--policy P] [--episodes N] [--seed S]...``: where a
-policy's episodes end unsafe, and whether a passage was the cause.
+"""``python -m omniexp.report.unsafe RUN... [--policy P] [--episodes N] [--seed S]...
+[--safety-filter | --no-safety-filter]``: where a policy's episodes end unsafe, and whether a
+passage was the cause.
 
 The greedy policy is driven again on the episodes ``omniexp.evaluate`` would draw
 (``--episodes`` from each ``--seed``, default the run's test set) and, per episode that ends
@@ -142,7 +143,11 @@ def find_unsafe(
 
 
 def run_unsafe(
-    run_dir: Path, policy_name: str, episodes: int | None, seed: int | None
+    run_dir: Path,
+    policy_name: str,
+    episodes: int | None,
+    seed: int | None,
+    safety_filter: bool | None = None,
 ) -> tuple[list[UnsafeEnd], int]:
     """The unsafe ends of one run on one draw (see the module docstring), and the number of
     episodes driven."""
@@ -152,7 +157,7 @@ def run_unsafe(
     from omniexp.evaluate import load_actor
 
     torch.set_num_threads(1)
-    cfg, env, tasks = run_draw(run_dir, episodes, seed)
+    cfg, env, tasks = run_draw(run_dir, episodes, seed, safety_filter)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]  # type: ignore[index]
     actor = load_actor(run_dir, cfg, obs_dim, act_dim, policy_name)
     return find_unsafe(env, actor_policy(actor), tasks, seed), len(tasks)
@@ -195,7 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows, total = [], 0
         for d in run_dirs:
             for seed in args.seed:
-                found, driven = run_unsafe(d, args.policy, args.episodes, seed)
+                found, driven = run_unsafe(d, args.policy, args.episodes, seed, args.safety_filter)
                 rows += [(d, e) for e in found]
                 total += driven
     except (ReportError, *USER_ERRORS) as exc:

@@ -129,6 +129,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A42", "a42_unsafe_300_sense_walls"),
         ("ANY_POSE_A43", "a43_sense_ahead"),
         ("ANY_POSE_A44", "a44_trained_in_filter"),
+        ("ANY_POSE_A45", "a45_intervention_penalty"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

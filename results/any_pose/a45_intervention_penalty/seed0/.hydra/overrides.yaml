@@ -1,0 +1,6 @@
+- experiment=any_pose
+- env.safety_filter.enabled=true
+- +reward.terms.safety={_target_:omniexp.env.rewards.SafetyInterventionPenalty,c:10.0}
+- seed=0
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -34,6 +34,7 @@ INFO_KEYS = {
     "wheel_speeds",
     "pose",
     "termination",
+    "safety_intervention",
 }
 
 

@@ -172,6 +172,8 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``wheel_speeds``        | the applied wheel speeds [rad/s], shape (3,)              |
     | ``pose``                | (x, y, theta) after the step, theta unwrapped (read-only) |
     | ``termination``         | list of the names of the rules that fired                 |
+    | ``safety_intervention`` | how far the safety filter moved the action (0: unchanged  |
+    |                         | or no filter; :meth:`SafetyFilter.change`)                |
 
     ``reset`` returns ``distance``, ``orientation_error_deg`` and ``pose``.
 

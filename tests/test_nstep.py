@@ -169,9 +169,10 @@ def test_relabelled_transitions_carry_their_n_step_return_under_the_new_target()
             break
     steps, path = len(her.actions), env.path.copy()
     buffer = ReplayBuffer(1000, env.observation_space.shape[0], 3, discounts=True)
-    recorded = list(her.actions), list(her.flags), list(her.wheels)
+    recorded = list(her.actions), list(her.flags), list(her.wheels), list(her.interventions)
     assert her.relabel(buffer, np.random.default_rng(0)) == 2 * steps
-    her.actions, her.flags, her.wheels = recorded  # cleared by relabel: restored to check
+    # cleared by relabel: restored to check
+    her.actions, her.flags, her.wheels, her.interventions = recorded
     observe = env.state_def.observe
     lengths = set()
     for i in range(2 * steps):

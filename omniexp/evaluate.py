@@ -96,7 +96,7 @@ from omniexp.config import register_resolvers
 from omniexp.env.goal_env import GoalObserver
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy
-from omniexp.env.safety import SafetyFilter
+from omniexp.env.safety import SafetyFilter, add_filter_arguments
 from omniexp.env.tasks import TaskError, episode_set
 from omniexp.errors import CheckpointError
 from omniexp.runfiles import config_file, read_json
@@ -630,23 +630,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="M",
         help="act with the critic's best of the policy's action and M random candidates",
     )
-    shield = parser.add_mutually_exclusive_group()
-    shield.add_argument(
-        "--safety-filter",
-        action="store_true",
-        help="keep whatever acts off obstacles and walls (omniexp/env/safety.py)",
-    )
-    shield.add_argument(
-        "--no-safety-filter",
-        action="store_true",
-        help="without the filter a run was trained with (env.safety_filter.enabled)",
-    )
-    parser.add_argument(
-        "--safety-margin", type=float, help="with --safety-filter: its clearance [m] (0.02)"
-    )
-    parser.add_argument(
-        "--safety-rate", type=float, help="with --safety-filter: its share of a gap per step (0.3)"
-    )
+    add_filter_arguments(parser, shape=True)
     parser.add_argument(
         "--draw-failures",
         type=Path,
@@ -678,7 +662,7 @@ def main(argv: list[str] | None = None) -> int:
         shield_options = [
             f"--safety-{k}" for k in ("margin", "rate") if getattr(args, f"safety_{k}") is not None
         ]
-        if shield_options and not args.safety_filter:
+        if shield_options and args.safety_filter is not True:
             raise ConfigError(
                 f"{', '.join(shield_options)}: set the filter's shape; add --safety-filter"
             )
@@ -718,8 +702,8 @@ def main(argv: list[str] | None = None) -> int:
     register_resolvers()
     if draw is not None:
         draw.mkdir(parents=True, exist_ok=True)
-    shield_choice = True if args.safety_filter else False if args.no_safety_filter else None
-    shield_setting = (args.safety_margin, args.safety_rate) if args.safety_filter else shield_choice
+    shield_choice = args.safety_filter
+    shield_setting = (args.safety_margin, args.safety_rate) if shield_choice else shield_choice
     summaries = []
     print("| run | policy | " + " | ".join(COLUMNS) + " |")
     print("|---" * (len(COLUMNS) + 2) + "|")

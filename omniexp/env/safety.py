@@ -42,6 +42,7 @@ percent of a training run's time.
 
 from __future__ import annotations
 
+import argparse
 import math
 from itertools import combinations
 
@@ -184,3 +185,37 @@ class SafetyFilter:
             "steps": self.steps,
             "interventions": self.interventions,
         }
+
+
+def add_filter_arguments(parser: argparse.ArgumentParser, shape: bool = False) -> None:
+    """``--safety-filter`` / ``--no-safety-filter`` (exclusive): ``args.safety_filter`` True
+    (the filter, default shape unless ``shape``'s flags say otherwise), False (none, also for
+    a run trained with one) or None (the run's own, ``env.safety_filter``). ``shape``: also
+    ``--safety-margin`` [m] and ``--safety-rate``, None unless given."""
+    shield = parser.add_mutually_exclusive_group()
+    shield.add_argument(
+        "--safety-filter",
+        action="store_const",
+        const=True,
+        default=None,
+        help="keep whatever acts off obstacles and walls (omniexp/env/safety.py)",
+    )
+    shield.add_argument(
+        "--no-safety-filter",
+        dest="safety_filter",
+        action="store_const",
+        const=False,
+        help="without the filter a run was trained with (env.safety_filter.enabled)",
+    )
+    if shape:
+        default = SafetyFilter()
+        parser.add_argument(
+            "--safety-margin",
+            type=float,
+            help=f"with --safety-filter: its clearance [m] ({default.margin})",
+        )
+        parser.add_argument(
+            "--safety-rate",
+            type=float,
+            help=f"with --safety-filter: its share of a gap per step ({default.rate})",
+        )

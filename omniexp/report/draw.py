@@ -11,7 +11,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.build import make_env
 from omniexp.env.omni_pose_env import OmniPoseEnv
-from omniexp.env.safety import SafetyFilter
+from omniexp.env.safety import SafetyFilter, add_filter_arguments
 from omniexp.env.tasks import Task, episode_set
 from omniexp.report.load import ReportError
 
@@ -57,21 +57,7 @@ def add_draw_options(
         )
     else:
         parser.add_argument("--seed", type=int, default=None, help="draw seed (the test set's)")
-    shield = parser.add_mutually_exclusive_group()
-    shield.add_argument(
-        "--safety-filter",
-        action="store_const",
-        const=True,
-        default=None,
-        help="with the default safety filter (omniexp/env/safety.py)",
-    )
-    shield.add_argument(
-        "--no-safety-filter",
-        dest="safety_filter",
-        action="store_const",
-        const=False,
-        help="without the filter a run was trained with (env.safety_filter.enabled)",
-    )
+    add_filter_arguments(parser)
 
 
 def check_draw_options(args: argparse.Namespace) -> None:

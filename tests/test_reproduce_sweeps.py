@@ -119,6 +119,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A30", "a30_crash_progress"),
         ("ANY_POSE_A31", "a31_path_direction"),
         ("ANY_POSE_A32", "a32_clearance"),
+        ("ANY_POSE_A33", "a33_sac"),
         ("ANY_POSE_A34", "a34_line_of_sight"),
         ("ANY_POSE_A35", "a35_budget_2m"),
         ("ANY_POSE_A36", "a36_preactivation_penalty"),

@@ -1,0 +1,8 @@
+- experiment=any_pose
+- agent=sac
+- agent.critic_lr=1.0e-3
+- agent.noise.sigma0=0
+- agent.noise.sigma_min=0
+- seed=1
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

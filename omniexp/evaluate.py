@@ -702,8 +702,9 @@ def main(argv: list[str] | None = None) -> int:
     register_resolvers()
     if draw is not None:
         draw.mkdir(parents=True, exist_ok=True)
-    shield_choice = args.safety_filter
-    shield_setting = (args.safety_margin, args.safety_rate) if shield_choice else shield_choice
+    shield_setting = (
+        (args.safety_margin, args.safety_rate) if args.safety_filter else args.safety_filter
+    )
     summaries = []
     print("| run | policy | " + " | ".join(COLUMNS) + " |")
     print("|---" * (len(COLUMNS) + 2) + "|")
@@ -714,7 +715,7 @@ def main(argv: list[str] | None = None) -> int:
             return _out_path(
                 run_dir, args.out, several, args.controller, model,
                 args.episodes_from, args.paper_episode, args.critic_search,
-                shield_choice,
+                args.safety_filter,
             )  # fmt: skip
 
         def keep(model: str | None, tasks: list[dict[str, Any]]) -> None:

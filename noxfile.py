@@ -313,6 +313,11 @@ ANY_POSE_A45 = [
     *ANY_POSE_A44,
     "+reward.terms.safety={_target_:omniexp.env.rewards.SafetyInterventionPenalty,c:10.0}",
 ]
+#: a27 with an actor update at every critic update instead of every second (the targets still
+#: follow every second critic update, as a27's): before a27's unsafe ends its critic rates
+#: some action 1-2.8 above the actor's (report.foresight), and neither a wider actor (a39)
+#: nor an unsaturated one (a36, a33) closed that gap; twice the actor's steps at the same data
+ANY_POSE_A46 = [*ANY_POSE_A27, "agent.policy_delay=1", "agent.target_update_interval=2"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -433,6 +438,7 @@ REPRODUCE = [
     ("any_pose_a43", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A43, "seed=range(0,2)"]),
     ("any_pose_a44", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A44, "seed=range(0,2)"]),
     ("any_pose_a45", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A45, "seed=range(0,2)"]),
+    ("any_pose_a46", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A46, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

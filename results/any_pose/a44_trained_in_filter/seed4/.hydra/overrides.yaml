@@ -1,0 +1,5 @@
+- experiment=any_pose
+- env.safety_filter.enabled=true
+- seed=4
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -131,6 +131,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A43", "a43_sense_ahead"),
         ("ANY_POSE_A44", "a44_trained_in_filter"),
         ("ANY_POSE_A45", "a45_intervention_penalty"),
+        ("ANY_POSE_A46", "a46_actor_every_update"),
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:

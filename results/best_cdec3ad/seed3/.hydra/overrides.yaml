@@ -1,0 +1,3 @@
+- ablation=a11_long_episodes
+- seed=3
+- trainer.progress=False

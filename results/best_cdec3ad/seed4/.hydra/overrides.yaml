@@ -1,0 +1,3 @@
+- ablation=a11_long_episodes
+- seed=4
+- trainer.progress=False

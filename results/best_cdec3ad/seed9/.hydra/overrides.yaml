@@ -1,0 +1,3 @@
+- ablation=a11_long_episodes
+- seed=9
+- trainer.progress=False

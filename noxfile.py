@@ -318,6 +318,15 @@ ANY_POSE_A45 = [
 #: some action 1-2.8 above the actor's (report.foresight), and neither a wider actor (a39)
 #: nor an unsaturated one (a36, a33) closed that gap; twice the actor's steps at the same data
 ANY_POSE_A46 = [*ANY_POSE_A27, "agent.policy_delay=1", "agent.target_update_interval=2"]
+#: a27 with a target-distance curriculum (the issue's "a curriculum on target distance", the one
+#: named option without a row): each robot's first 100 training episodes have start and
+#: target at most 2 m apart, the bound growing linearly to the map's diagonal (evaluation
+#: episodes are never bounded); near targets pay the pose bonus from the first episodes
+ANY_POSE_A47 = [
+    *ANY_POSE_A27,
+    "env.task.distance_curriculum_episodes=100",
+    "env.task.curriculum_start_distance=2.0",
+]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -439,6 +448,7 @@ REPRODUCE = [
     ("any_pose_a44", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A44, "seed=range(0,2)"]),
     ("any_pose_a45", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A45, "seed=range(0,2)"]),
     ("any_pose_a46", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A46, "seed=range(0,2)"]),
+    ("any_pose_a47", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A47, "seed=range(0,2)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

@@ -43,6 +43,10 @@ one step, keeping ``--safety-margin`` m; recorded as ``<policy>+safety_filter`` 
 count of changed actions, default file ``evaluation[_reference]_safety_filter.json``. A run
 trained with ``env.safety_filter.enabled`` is evaluated with its own filter by default;
 ``--no-safety-filter`` takes it out (``evaluation[_reference]_no_safety_filter.json``).
+An *ensemble folder* (``python -m omniexp.ensemble OUT RUN...``: several runs, e.g. one
+configuration's training seeds) is evaluated like a run folder, its policy the members'
+vote (:class:`omniexp.agents.search.CriticVote`: each member's actor proposes, the mean of
+the members' critics picks; recorded as ``ensemble<K>:<policy>`` with its ``members``).
 ``--controller reference`` drives the classical reference controller
 (omniexp/controllers/reference.py, the floor) on exactly the same episodes instead, ending
 on collision, leaving the map or the pose within 0.005 m and 0.5 deg.
@@ -93,6 +97,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from omniexp.build import ConfigError, goal_observer, make_env
 from omniexp.config import register_resolvers
+from omniexp.ensemble import is_ensemble_folder, read_ensemble
 from omniexp.env.goal_env import GoalObserver
 from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.env.rollout import Policy
@@ -105,7 +110,7 @@ from omniexp.train.protocol import Tolerance, run_set
 if TYPE_CHECKING:
     import torch
 
-    from omniexp.agents.search import QFunction
+    from omniexp.agents.search import CriticVote, QFunction
 
 POLICIES = ("best", "last", "last_target")
 #: The run's actors (online, target, best) and its online critic, no replay buffer (a few
@@ -172,6 +177,23 @@ def load_policy_and_critic(
     agent, state = load_agent(run_dir, cfg, obs_dim, act_dim)
     _refuse_stochastic(agent, run_dir)
     return actor_policy(select_actor(agent, state, which, run_dir)), critic_q(agent)
+
+
+def load_ensemble(folder: Path, obs_dim: int, act_dim: int) -> tuple[CriticVote, str]:
+    """An ensemble folder's (:mod:`omniexp.ensemble`) vote of its members' actors by their
+    critics, and its policy name ``ensemble<K>:<policy>`` (``shipped``: each member's)."""
+    from omniexp.agents.search import CriticVote
+
+    members, policy = read_ensemble(folder)
+    policies, critics = [], []
+    for member in members:
+        cfg = _load_config(member)
+        actor, critic = load_policy_and_critic(
+            member, cfg, obs_dim, act_dim, policy or shipped_policy(member, cfg)
+        )
+        policies.append(actor)
+        critics.append(critic)
+    return CriticVote(policies, critics), f"ensemble{len(members)}:{policy or 'shipped'}"
 
 
 def _refuse_stochastic(agent: Any, run_dir: Path) -> None:
@@ -430,6 +452,7 @@ def evaluate_run(
         raise ConfigError("--critic-search: searches an omniexp run's critic, not an SB3 model's")
     if sb3 is None and controller is None and run_dir.is_file():
         raise ConfigError(f"{run_dir}: a config file has no policy; add --sb3 MODEL.zip")
+    is_ensemble = controller is None and is_ensemble_folder(run_dir)
     t = cfg.trainer
     env = make_env(cfg, evaluation=True)
     count = int(t.get("test_episodes", 100)) if episodes is None else episodes
@@ -464,14 +487,22 @@ def evaluate_run(
         import torch
 
         torch.set_num_threads(1)
-        which = policy_name or shipped_policy(run_dir, cfg)
         obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
         assert obs_shape is not None and act_shape is not None
-        if critic_search is None:
+        if is_ensemble:
+            if policy_name is not None or critic_search is not None:
+                raise ConfigError(
+                    f"{run_dir}: an ensemble's policy is its members' vote "
+                    f"(ensemble.json); drop --policy / --critic-search"
+                )
+            policy, which = load_ensemble(run_dir, obs_shape[0], act_shape[0])
+        elif critic_search is None:
+            which = policy_name or shipped_policy(run_dir, cfg)
             policy = load_policy(run_dir, cfg, obs_shape[0], act_shape[0], which)
         else:
             from omniexp.agents.search import CriticSearch, SearchPolicy
 
+            which = policy_name or shipped_policy(run_dir, cfg)
             greedy, q = load_policy_and_critic(run_dir, cfg, obs_shape[0], act_shape[0], which)
             policy = SearchPolicy(greedy, CriticSearch(q, act_shape[0], critic_search))
             which = f"{which}+critic_search{critic_search}"
@@ -493,6 +524,7 @@ def evaluate_run(
         "seed": None if paper_episode else draw_seed,
         "paper_episode": paper_episode,
         "critic_search": critic_search,
+        **({"members": [str(m) for m in read_ensemble(run_dir)[0]]} if is_ensemble else {}),
         "safety_filter": filtered,
         "layouts": list(layouts) if layouts else None,
         "task": OmegaConf.to_container(cfg.env.task) if "task" in cfg.env else None,
@@ -696,6 +728,8 @@ def main(argv: list[str] | None = None) -> int:
             _load_config(args.episodes_from)
         for run_dir in args.run_dirs:  # every folder readable before the table starts
             _load_config(run_dir)
+            if is_ensemble_folder(run_dir):
+                read_ensemble(run_dir)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -40,6 +40,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "omniexp.run",
             "omniexp.floor",
             "omniexp.evaluate",
+            "omniexp.ensemble",
             "omniexp.robustness",
             "omniexp.inspect_run",
             "omniexp.report",

@@ -7,6 +7,9 @@ the actor's greedy action, M/2 uniform in [-1, 1]^act_dim and M/2 Gaussian aroun
 one (std :data:`SEARCH_STD`, clipped to the action box). The random parts are drawn once
 from a fixed seed, so the search, and a policy that acts with it, is deterministic. The
 greedy action is a candidate: the chosen action is never rated below it.
+
+:class:`CriticVote` rates the actions of several trained actors (e.g. one run's per training
+seed) by their critics and acts with the best rated: an ensemble of runs as one controller.
 """
 
 from __future__ import annotations
@@ -108,3 +111,34 @@ class SearchPolicy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self.search.rate(obs, self.policy(obs))[1]
+
+
+class CriticVote:
+    """A :data:`Policy` of several trained deterministic actors acting as one: at each state
+    every actor proposes its action, every critic rates every proposal, and the proposal
+    with the highest mean rating is taken (the first on ties, so a vote of identical
+    members is each member).
+
+    Args:
+        policies: K actors, obs (obs_dim,) -> action (act_dim,) in [-1, 1].
+        critics: :data:`QFunction` s (each the min of its twins), usually the actors' own.
+    """
+
+    def __init__(self, policies: Sequence[Policy], critics: Sequence[QFunction]) -> None:
+        if len(policies) < 2 or not critics:
+            raise ValueError(
+                f"critic vote: needs >= 2 actors and >= 1 critic, got {len(policies)} and "
+                f"{len(critics)}"
+            )
+        self.policies, self.critics = list(policies), list(critics)
+
+    def ratings(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(proposals (K, act_dim) float32, their mean ratings (K,))."""
+        proposals = np.stack([np.asarray(p(obs), dtype=np.float32) for p in self.policies])
+        states = np.repeat(np.asarray(obs, dtype=np.float32)[None], len(proposals), axis=0)
+        values = np.stack([q(states, proposals) for q in self.critics])  # (critics, K)
+        return proposals, values.mean(axis=0)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        proposals, rating = self.ratings(obs)
+        return proposals[int(np.argmax(rating))]

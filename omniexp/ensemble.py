@@ -65,7 +65,7 @@ def _member_config(run_dir: Path) -> dict[str, Any]:
     config = OmegaConf.to_container(OmegaConf.load(path))
     if not isinstance(config, dict) or any(group not in config for group in SHARED):
         raise ConfigError(f"{path}: not a composed omniexp config (needs state and action)")
-    return config
+    return {str(key): value for key, value in config.items()}
 
 
 def write_ensemble(out_dir: Path, run_dirs: list[Path], policy: str | None) -> Path:

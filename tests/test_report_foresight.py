@@ -45,10 +45,15 @@ def test_a_critic_that_prefers_standing_still_rescues_a_policy_that_drives_off(
     assert math.isnan(f.control_gap)  # no episode ends within goal: no control
     assert f.rescued_safe == 1.0  # standing still from 5 steps before the end: never unsafe
     assert f.rescued_within_goal == 0.0
+    # the critic's rating of the action that ended each unsafe episode, by kind
+    assert f.collisions + f.exits == f.unsafe
+    for count, last_q in ((f.collisions, f.last_q_collision), (f.exits, f.last_q_exit)):
+        assert last_q == pytest.approx(-2.0) if count else math.isnan(last_q)
     # a critic that wants what the actor does sees nothing coming and rescues nothing
     same = CriticSearch(prefers(drive), 3, samples=256)
     g = foresight.measure(env, policy, same, tasks, Tolerance(), steps=5)
     assert g.unsafe == f.unsafe and g.gap_before_end == 0.0 and g.rescued_safe == 0.0
+    assert 0.0 in (g.last_q_collision, g.last_q_exit)  # it rates the fatal action its best
 
 
 def test_cli_measures_a_tiny_run_and_refuses_bad_counts(tmp_path: Path, capsys) -> None:

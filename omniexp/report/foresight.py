@@ -21,6 +21,12 @@ Per run the table gives:
   search choosing every action from there on (the argmax of its candidates): the share that
   then ends within goal, and the share that is no longer unsafe (within goal or stalled).
 
+* ``Q of the last action``: the critic's rating of the action that ended the episode (the
+  actor's, at the last step), median over the collisions and over the exits apart. Near
+  the price of the end (``reward.r1`` / ``reward.r2``, -100 by default) the critic saw the
+  end in the state it was in; near the control's ratings it did not (e.g. an edge that the
+  state does not place in the robot's frame).
+
 A large gap before the end and a high rescue rate mean that the critic knows a way out that
 the actor does not take (the actor's optimisation fails); a gap like the control's and no
 rescue mean that the critic does not see the end coming (its values are wrong there).
@@ -65,6 +71,10 @@ class Foresight:
     above_control: float  # share of the steps before an unsafe end with a gap > control p90
     rescued_within_goal: float  # share of the unsafe episodes
     rescued_safe: float
+    collisions: int = 0
+    exits: int = 0
+    last_q_collision: float = float("nan")  # median Q of the action that ended a collision
+    last_q_exit: float = float("nan")  # ... that left the map
 
 
 def _median(values: list[float]) -> float:
@@ -123,12 +133,15 @@ def measure(
     before: list[float] = []
     control: list[float] = []
     unsafe: list[tuple[Task, int]] = []
+    last_q: dict[bool, list[float]] = {True: [], False: []}  # by collision
     for task in tasks:
         seen, metrics = _visited(env, policy, task)
         row = episode_row(task, metrics, tol)
         if row["collision"] or row["out_of_map"]:
             unsafe.append((task, len(seen)))
             before += [search.rate(o, policy(o))[0] for o in seen[-steps:]]
+            last = seen[-1][None]
+            last_q[bool(row["collision"])].append(float(search.q(last, policy(seen[-1])[None])[0]))
         elif row["within_goal"]:
             far = [o for o, f in zip(seen, _far_from_target(env, task, seen), strict=True) if f]
             control += [search.rate(o, policy(o))[0] for o in far[::CONTROL_EVERY]]
@@ -146,6 +159,10 @@ def measure(
         above_control=float(np.mean(np.array(before) > p90)) if before and control else np.nan,
         rescued_within_goal=_share([r["within_goal"] for r in outcomes]),
         rescued_safe=_share([not (r["collision"] or r["out_of_map"]) for r in outcomes]),
+        collisions=len(last_q[True]),
+        exits=len(last_q[False]),
+        last_q_collision=_median(last_q[True]),
+        last_q_exit=_median(last_q[False]),
     )
 
 
@@ -189,14 +206,16 @@ def markdown(rows: list[tuple[Path, Foresight]], steps: int) -> str:
     """The table of the module docstring."""
     lines = [
         f"| run | episodes | unsafe | gap, last {steps} steps (median) | control gap (median, "
-        "p90) | steps above control p90 | rescued: within goal | rescued: safe |",
-        "|---|---:|---:|---:|---|---:|---:|---:|",
+        "p90) | steps above control p90 | rescued: within goal | rescued: safe | Q of the "
+        "last action: collisions (n) | exits (n) |",
+        "|---|---:|---:|---:|---|---:|---:|---:|---:|---:|",
     ]
     for d, f in rows:
         lines.append(
             f"| {d} | {f.episodes} | {f.unsafe} | {_num(f.gap_before_end)} | "
             f"{_num(f.control_gap)}, {_num(f.control_gap_p90)} | {_pct(f.above_control)} | "
-            f"{_pct(f.rescued_within_goal)} | {_pct(f.rescued_safe)} |"
+            f"{_pct(f.rescued_within_goal)} | {_pct(f.rescued_safe)} | "
+            f"{_num(f.last_q_collision)} ({f.collisions}) | {_num(f.last_q_exit)} ({f.exits}) |"
         )
     return "\n".join(lines)
 

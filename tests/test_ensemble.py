@@ -15,6 +15,8 @@ from omniexp.agents.search import CriticVote, QFunction
 from omniexp.ensemble import ENSEMBLE_FILE
 from omniexp.ensemble import main as ensemble
 from omniexp.evaluate import main as evaluate
+from omniexp.report.compare import main as compare
+from omniexp.report.load import find_run_dirs
 from omniexp.train.protocol import SUMMARY_KEYS
 
 
@@ -52,16 +54,23 @@ def test_an_ensemble_of_one_run_twice_acts_as_that_run(
     """Identical members propose the same action: the ensemble folder's evaluation is the
     run's own test set to the last digit, recorded as the ensemble with its members."""
     run_dir, metrics = run
-    folder = tmp_path / "ensemble"
+    folder = tmp_path / "ensembles" / "twice"
     assert ensemble([str(folder), str(run_dir), str(run_dir)]) == 0
-    out = tmp_path / "evaluation.json"
-    assert evaluate([str(folder), "--out", str(out)]) == 0
-    record = json.loads(out.read_text())
+    assert evaluate([str(folder)]) == 0
+    record = json.loads((folder / "evaluation.json").read_text())
     assert record["policy"] == "ensemble2:shipped"
     assert [Path(m).resolve() for m in record["members"]] == [run_dir.resolve()] * 2
     assert record["summary"] == {k: metrics[f"test_{k}"] for k in SUMMARY_KEYS}
     rows = [json.loads(r) for r in (run_dir / "test_episodes.jsonl").read_text().splitlines()]
     assert record["episodes"] == rows
+    # the report's tables of training runs pass it by; named, it is compared like a run
+    assert find_run_dirs(tmp_path) == [] and find_run_dirs(folder) == [folder]
+    table = tmp_path / "compare.json"
+    assert evaluate([str(run_dir)]) == 0  # the run's own evaluation.json, the same episodes
+    args = [str(folder), "--against", str(run_dir), "--episodes", "evaluation.json"]
+    assert compare([*args, "--out", str(table)]) == 0
+    rows = json.loads(table.read_text())["rows"]
+    assert rows and all(row["difference"] == 0.0 for row in rows), rows
 
 
 def test_bad_ensembles_are_one_line_errors_and_write_nothing(

@@ -44,6 +44,7 @@ import pandas as pd
 from omegaconf import OmegaConf
 
 from omniexp.config import OBJECTIVES
+from omniexp.ensemble import is_ensemble_folder
 from omniexp.runfiles import RUNTIME_KEYS, config_file, flatten_config, read_json
 
 #: Override keys that never distinguish configurations.
@@ -69,12 +70,14 @@ def _first_line(exc: BaseException) -> str:
 
 def find_run_dirs(root: Path) -> list[Path]:
     """Every folder at or below ``root`` holding ``.hydra/config.yaml`` or a run's own
-    ``resolved_config.yaml`` (e.g. the run summaries committed under ``results/``), sorted."""
+    ``resolved_config.yaml`` (e.g. the run summaries committed under ``results/``), sorted.
+    Ensemble folders (``omniexp.ensemble``: no training of their own) count only as
+    ``root`` itself."""
     if (root / ".hydra" / "config.yaml").is_file() or (root / "resolved_config.yaml").is_file():
         return [root]
     found = {p.parent.parent for p in root.rglob(".hydra/config.yaml")}
     found |= {p.parent for p in root.rglob("resolved_config.yaml")}
-    return sorted(found)
+    return sorted(d for d in found if not is_ensemble_folder(d))
 
 
 def expand_paths(patterns: Sequence[str]) -> list[Path]:

@@ -1,0 +1,6 @@
+- experiment=any_pose
+- agent.policy_delay=1
+- agent.target_update_interval=2
+- seed=2
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

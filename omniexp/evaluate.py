@@ -179,9 +179,10 @@ def load_policy_and_critic(
     return actor_policy(select_actor(agent, state, which, run_dir)), critic_q(agent)
 
 
-def load_ensemble(folder: Path, obs_dim: int, act_dim: int) -> tuple[CriticVote, str]:
+def load_ensemble(folder: Path, obs_dim: int, act_dim: int) -> tuple[CriticVote, str, list[Path]]:
     """An ensemble folder's (:mod:`omniexp.ensemble`) vote of its members' actors by their
-    critics, and its policy name ``ensemble<K>:<policy>`` (``shipped``: each member's)."""
+    critics, its policy name ``ensemble<K>:<policy>`` (``shipped``: each member's) and its
+    member folders."""
     from omniexp.agents.search import CriticVote
 
     members, policy = read_ensemble(folder)
@@ -193,7 +194,8 @@ def load_ensemble(folder: Path, obs_dim: int, act_dim: int) -> tuple[CriticVote,
         )
         policies.append(actor)
         critics.append(critic)
-    return CriticVote(policies, critics), f"ensemble{len(members)}:{policy or 'shipped'}"
+    name = f"ensemble{len(members)}:{policy or 'shipped'}"
+    return CriticVote(policies, critics), name, members
 
 
 def _refuse_stochastic(agent: Any, run_dir: Path) -> None:
@@ -453,6 +455,7 @@ def evaluate_run(
     if sb3 is None and controller is None and run_dir.is_file():
         raise ConfigError(f"{run_dir}: a config file has no policy; add --sb3 MODEL.zip")
     is_ensemble = controller is None and is_ensemble_folder(run_dir)
+    members: list[Path] = []
     t = cfg.trainer
     env = make_env(cfg, evaluation=True)
     count = int(t.get("test_episodes", 100)) if episodes is None else episodes
@@ -495,7 +498,7 @@ def evaluate_run(
                     f"{run_dir}: an ensemble's policy is its members' vote "
                     f"(ensemble.json); drop --policy / --critic-search"
                 )
-            policy, which = load_ensemble(run_dir, obs_shape[0], act_shape[0])
+            policy, which, members = load_ensemble(run_dir, obs_shape[0], act_shape[0])
         elif critic_search is None:
             which = policy_name or shipped_policy(run_dir, cfg)
             policy = load_policy(run_dir, cfg, obs_shape[0], act_shape[0], which)
@@ -524,7 +527,7 @@ def evaluate_run(
         "seed": None if paper_episode else draw_seed,
         "paper_episode": paper_episode,
         "critic_search": critic_search,
-        **({"members": [str(m) for m in read_ensemble(run_dir)[0]]} if is_ensemble else {}),
+        **({"members": [str(m) for m in members]} if is_ensemble else {}),
         "safety_filter": filtered,
         "layouts": list(layouts) if layouts else None,
         "task": OmegaConf.to_container(cfg.env.task) if "task" in cfg.env else None,

@@ -54,6 +54,14 @@ def test_a_critic_that_prefers_standing_still_rescues_a_policy_that_drives_off(
     g = foresight.measure(env, policy, same, tasks, Tolerance(), steps=5)
     assert g.unsafe == f.unsafe and g.gap_before_end == 0.0 and g.rescued_safe == 0.0
     assert 0.0 in (g.last_q_collision, g.last_q_exit)  # it rates the fatal action its best
+    # without the search: the same outcomes and last ratings, nothing searched
+    n = foresight.measure(env, policy, search, tasks, Tolerance(), steps=5, searched=False)
+    assert (n.unsafe, n.collisions, n.exits) == (f.unsafe, f.collisions, f.exits)
+    assert (n.last_q_collision, n.last_q_exit) == pytest.approx(
+        (f.last_q_collision, f.last_q_exit), nan_ok=True
+    )
+    for value in (n.gap_before_end, n.control_gap, n.above_control, n.rescued_safe):
+        assert math.isnan(value)
 
 
 def test_cli_measures_a_tiny_run_and_refuses_bad_counts(tmp_path: Path, capsys) -> None:
@@ -65,6 +73,14 @@ def test_cli_measures_a_tiny_run_and_refuses_bad_counts(tmp_path: Path, capsys) 
     (row,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith(f"| {run}")]
     assert row.split("|")[2].strip() == "6"  # two draws of 3, pooled
     assert json.loads(out.read_text())[str(run)]["episodes"] == 6
+    quick = tmp_path / "quick.json"
+    assert foresight.main([*args[:-1], str(quick), "--no-search"]) == 0
+    capsys.readouterr()
+    full, cheap = (json.loads(p.read_text())[str(run)] for p in (out, quick))
+    assert cheap["unsafe"] == full["unsafe"]
+    last = ("last_q_collision", "last_q_exit")
+    assert [cheap[k] for k in last] == pytest.approx([full[k] for k in last], nan_ok=True)
+    assert math.isnan(cheap["gap_before_end"]) and math.isnan(cheap["rescued_safe"])
     for bad in (["--samples", "1"], ["--steps", "0"], ["--episodes", "0"]):
         assert foresight.main([str(run), *bad]) == 2
         err = capsys.readouterr().err

@@ -1,6 +1,6 @@
 """``python -m omniexp.report.foresight RUN... [--policy P] [--episodes N] [--seed S...]
-[--steps K] [--samples M] [--out FILE]``: whether a run's critic foresees the collisions and
-exits its actor drives into, and whether following the critic would avert them.
+[--steps K] [--samples M] [--no-search] [--out FILE]``: whether a run's critic foresees the
+collisions and exits its actor drives into, and whether following the critic would avert them.
 
 The greedy policy is driven on the episodes ``omniexp.evaluate`` would draw (``--episodes``
 from each ``--seed``, pooled; default the run's test set). The critic's *search* at a state
@@ -26,6 +26,10 @@ Per run the table gives:
   the price of the end (``reward.r1`` / ``reward.r2``, -100 by default) the critic saw the
   end in the state it was in; near the control's ratings it did not (e.g. an edge that the
   state does not place in the robot's frame).
+
+``--no-search`` measures the outcomes and the last action's rating alone (the gap, control
+and rescue columns are "–"): the cost of an evaluation rather than of 1025 critic calls per
+searched step.
 
 A large gap before the end and a high rescue rate mean that the critic knows a way out that
 the actor does not take (the actor's optimisation fails); a gap like the control's and no
@@ -128,8 +132,10 @@ def measure(
     tasks: Sequence[Task],
     tol: Tolerance,
     steps: int,
+    searched: bool = True,
 ) -> Foresight:
-    """The figures of ``policy`` and ``search`` on ``tasks`` (see the module docstring)."""
+    """The figures of ``policy`` and ``search`` on ``tasks`` (see the module docstring);
+    without the gap, control and rescue figures (NaN) unless ``searched``."""
     before: list[float] = []
     control: list[float] = []
     unsafe: list[tuple[Task, int]] = []
@@ -139,16 +145,17 @@ def measure(
         row = episode_row(task, metrics, tol)
         if row["collision"] or row["out_of_map"]:
             unsafe.append((task, len(seen)))
-            before += [search.rate(o, policy(o))[0] for o in seen[-steps:]]
+            if searched:
+                before += [search.rate(o, policy(o))[0] for o in seen[-steps:]]
             last = seen[-1][None]
             last_q[bool(row["collision"])].append(float(search.q(last, policy(seen[-1])[None])[0]))
-        elif row["within_goal"]:
+        elif row["within_goal"] and searched:
             far = [o for o, f in zip(seen, _far_from_target(env, task, seen), strict=True) if f]
             control += [search.rate(o, policy(o))[0] for o in far[::CONTROL_EVERY]]
     p90 = float(np.quantile(control, CONTROL_QUANTILE)) if control else float("nan")
     outcomes = [
         episode_row(task, _replay(env, policy, search, task, max(length - steps, 0)), tol)
-        for task, length in unsafe
+        for task, length in (unsafe if searched else [])
     ]
     return Foresight(
         episodes=len(tasks),
@@ -174,6 +181,7 @@ def run_foresight(
     steps: int,
     samples: int,
     safety_filter: bool | None = None,
+    searched: bool = True,
 ) -> Foresight:
     """Load the run's actor and critic and measure them on the draws of ``seeds`` (see the
     module docstring)."""
@@ -191,7 +199,8 @@ def run_foresight(
     tol = Tolerance(
         float(t.get("goal_position_tol", 0.02)), float(t.get("goal_orientation_tol_deg", 1.0))
     )
-    return measure(env, policy, CriticSearch(q, act_dim, samples), tasks, tol, steps)
+    search = CriticSearch(q, act_dim, samples)
+    return measure(env, policy, search, tasks, tol, steps, searched)
 
 
 def _pct(value: float) -> str:
@@ -229,6 +238,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_draw_options(parser, several=True)
     parser.add_argument("--steps", type=int, default=10, help="steps before an unsafe end (10)")
     parser.add_argument("--samples", type=int, default=1024, help="search candidates (1024)")
+    parser.add_argument(
+        "--no-search",
+        dest="searched",
+        action="store_false",
+        help="only the outcomes and the last action's rating (no gap, control or rescue)",
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the rows as JSON")
     args = parser.parse_args(argv)
     try:
@@ -249,6 +264,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     args.steps,
                     args.samples,
                     args.safety_filter,
+                    args.searched,
                 ),
             )
             for d in run_folders(args.paths)

@@ -449,6 +449,8 @@ REPRODUCE = [
     ("any_pose_a45", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A45, "seed=range(0,2)"]),
     ("any_pose_a46", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A46, "seed=range(0,2)"]),
     ("any_pose_a47", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A47, "seed=range(0,2)"]),
+    # row a49: a28's configuration at five seeds, for the critics' vote (python -m omniexp.ensemble)
+    ("any_pose_a49", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A28, "seed=range(0,5)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

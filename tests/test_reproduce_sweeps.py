@@ -115,6 +115,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A24", "a24_critic_256x256"),
         ("ANY_POSE_A27", "a27_batch_256"),
         ("ANY_POSE_A28", "a28_sense_walls"),
+        ("ANY_POSE_A28", "a49_sense_walls_vote"),  # row a49: the same recipe at five seeds
         ("ANY_POSE_A29", "a29_path_distance"),
         ("ANY_POSE_A30", "a30_crash_progress"),
         ("ANY_POSE_A31", "a31_path_direction"),

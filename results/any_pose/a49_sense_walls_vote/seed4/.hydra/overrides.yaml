@@ -1,0 +1,5 @@
+- experiment=any_pose
+- state.sense_walls=true
+- seed=4
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -29,7 +29,8 @@ Per run the table gives:
 
 ``--no-search`` measures the outcomes and the last action's rating alone (the gap, control
 and rescue columns are "–"): the cost of an evaluation rather than of 1025 critic calls per
-searched step (70–103 s against 15–20 min of CPU per 1000 any-pose episodes, 2026-12-25).
+searched step (CPU time on 2026-12-25: 70–103 s per 1000 any-pose episodes, against
+15–20 min per 2000 with the search).
 
 A large gap before the end and a high rescue rate mean that the critic knows a way out that
 the actor does not take (the actor's optimisation fails); a gap like the control's and no

@@ -48,7 +48,7 @@ def read_ensemble(folder: Path) -> tuple[list[Path], str | None]:
         record = json.loads(path.read_text())
         if record.get("format") != ENSEMBLE_FORMAT:
             raise ValueError(f"not {ENSEMBLE_FORMAT}")
-        members = [folder / str(m) for m in record["members"]]
+        members = [Path(os.path.normpath(folder / str(m))) for m in record["members"]]
         policy = record.get("policy")
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"{path}: not an ensemble file ({exc})") from None

@@ -16,7 +16,7 @@ from omniexp.ensemble import ENSEMBLE_FILE
 from omniexp.ensemble import main as ensemble
 from omniexp.evaluate import main as evaluate
 from omniexp.report.compare import main as compare
-from omniexp.report.load import find_run_dirs
+from omniexp.report.load import find_run_dirs, run_folders
 from omniexp.train.protocol import SUMMARY_KEYS
 
 
@@ -49,7 +49,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 
 def test_an_ensemble_of_one_run_twice_acts_as_that_run(
-    run: tuple[Path, dict], tmp_path: Path
+    run: tuple[Path, dict], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Identical members propose the same action: the ensemble folder's evaluation is the
     run's own test set to the last digit, recorded as the ensemble with its members."""
@@ -60,11 +60,15 @@ def test_an_ensemble_of_one_run_twice_acts_as_that_run(
     record = json.loads((folder / "evaluation.json").read_text())
     assert record["policy"] == "ensemble2:shipped"
     assert [Path(m).resolve() for m in record["members"]] == [run_dir.resolve()] * 2
+    assert all(".." not in Path(m).parts for m in record["members"]), "normalised paths"
     assert record["summary"] == {k: metrics[f"test_{k}"] for k in SUMMARY_KEYS}
     rows = [json.loads(r) for r in (run_dir / "test_episodes.jsonl").read_text().splitlines()]
     assert record["episodes"] == rows
     # the report's tables of training runs pass it by; named, it is compared like a run
     assert find_run_dirs(tmp_path) == [] and find_run_dirs(folder) == [folder]
+    monkeypatch.chdir(tmp_path)  # the reports name folders inside the working one relatively
+    assert run_folders(["ensembles/twice"]) == [Path("ensembles/twice")]
+    monkeypatch.undo()
     table = tmp_path / "compare.json"
     assert evaluate([str(run_dir)]) == 0  # the run's own evaluation.json, the same episodes
     args = [str(folder), "--against", str(run_dir), "--episodes", "evaluation.json"]

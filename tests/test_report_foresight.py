@@ -74,14 +74,16 @@ def test_cli_measures_a_tiny_run_and_refuses_bad_counts(tmp_path: Path, capsys) 
     assert row.split("|")[2].strip() == "6"  # two draws of 3, pooled
     assert json.loads(out.read_text())[str(run)]["episodes"] == 6
     quick = tmp_path / "quick.json"
-    assert foresight.main([*args[:-1], str(quick), "--no-search"]) == 0
+    cheap_args = [str(run), "--episodes", "3", "--seed", "5", "6", "--out", str(quick)]
+    assert foresight.main([*cheap_args, "--no-search"]) == 0
     capsys.readouterr()
     full, cheap = (json.loads(p.read_text())[str(run)] for p in (out, quick))
     assert cheap["unsafe"] == full["unsafe"]
     last = ("last_q_collision", "last_q_exit")
     assert [cheap[k] for k in last] == pytest.approx([full[k] for k in last], nan_ok=True)
     assert math.isnan(cheap["gap_before_end"]) and math.isnan(cheap["rescued_safe"])
-    for bad in (["--samples", "1"], ["--steps", "0"], ["--episodes", "0"]):
+    bad_args = (["--samples", "1"], ["--steps", "0"], ["--episodes", "0"])
+    for bad in (*bad_args, ["--samples", "16", "--no-search"], ["--steps", "5", "--no-search"]):
         assert foresight.main([str(run), *bad]) == 2
         err = capsys.readouterr().err
         assert err.startswith(f"error: {bad[0]}:") and err.count("\n") == 1

@@ -30,7 +30,8 @@ Per run the table gives:
 ``--no-search`` measures the outcomes and the last action's rating alone (the gap, control
 and rescue columns are "–"): the cost of an evaluation rather than of 1025 critic calls per
 searched step (CPU time on 2026-12-25: 70–103 s per 1000 any-pose episodes, against
-15–20 min per 2000 with the search).
+15–20 min per 2000 with the search). ``--steps`` and ``--samples`` set the search and are
+refused with it.
 
 A large gap before the end and a high rescue rate mean that the critic knows a way out that
 the actor does not take (the actor's optimisation fails); a gap like the control's and no
@@ -237,8 +238,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("paths", nargs="+", help="run folders or summaries (with the critic)")
     add_draw_options(parser, several=True)
-    parser.add_argument("--steps", type=int, default=10, help="steps before an unsafe end (10)")
-    parser.add_argument("--samples", type=int, default=1024, help="search candidates (1024)")
+    parser.add_argument("--steps", type=int, default=None, help="steps before an unsafe end (10)")
+    parser.add_argument("--samples", type=int, default=None, help="search candidates (1024)")
     parser.add_argument(
         "--no-search",
         dest="searched",
@@ -249,11 +250,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         check_draw_options(args)
-        for key in ("steps", "samples"):
+        for key, low, default in (("steps", 1, 10), ("samples", 2, 1024)):
             value = getattr(args, key)
-            if value is not None and value < (2 if key == "samples" else 1):
-                low = 2 if key == "samples" else 1
+            if value is not None and not args.searched:
+                raise ReportError(f"--{key}: measures the search; drop it or --no-search")
+            if value is not None and value < low:
                 raise ReportError(f"--{key}: must be >= {low}, got {value}")
+            setattr(args, key, default if value is None else value)
         rows = [
             (
                 d,

@@ -95,10 +95,20 @@ def expand_paths(patterns: Sequence[str]) -> list[Path]:
     return roots
 
 
+def shown(path: Path) -> Path:
+    """``path`` relative to the working directory if it lies inside it, else as it is: how
+    the reports print and record run folders, so records do not carry this machine's root."""
+    try:
+        return path.relative_to(Path.cwd())
+    except ValueError:
+        return path
+
+
 def run_folders(patterns: Sequence[str]) -> list[Path]:
     """Every run folder under the paths or glob patterns (:func:`expand_paths`,
-    :func:`find_run_dirs`); raises ReportError if there is none."""
-    run_dirs = [d for root in expand_paths(patterns) for d in find_run_dirs(root)]
+    :func:`find_run_dirs`), relative to the working directory where inside it
+    (:func:`shown`); raises ReportError if there is none."""
+    run_dirs = [shown(d) for root in expand_paths(patterns) for d in find_run_dirs(root)]
     if not run_dirs:
         raise ReportError(f"{' '.join(patterns)}: no run folders")
     return run_dirs

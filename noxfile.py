@@ -451,6 +451,8 @@ REPRODUCE = [
     ("any_pose_a47", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A47, "seed=range(0,2)"]),
     # row a49: a28's configuration at five seeds, for the critics' vote (python -m omniexp.ensemble)
     ("any_pose_a49", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A28, "seed=range(0,5)"]),
+    # row a50: the preset at seeds 5-9, a second five-seed vote disjoint from a48's (seeds 0-4)
+    ("any_pose_a50", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A27, "seed=range(5,10)"]),
     ("any_pose_a18", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A18, "seed=range(0,2)"]),
     ("any_pose_a4", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A4, "seed=range(0,5)"]),
     ("any_pose_a2_her", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A2, "seed=range(0,2)"]),

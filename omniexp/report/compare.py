@@ -42,7 +42,7 @@ from omniexp.report.failures import (
     outcomes,
     read_episodes,
 )
-from omniexp.report.load import ReportError, expand_paths, find_run_dirs
+from omniexp.report.load import ReportError, expand_paths, find_run_dirs, shown
 from omniexp.runfiles import read_resolved_config
 
 #: Outcomes compared, with how each is read off one episode's outcome flags.
@@ -222,7 +222,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def _run_dirs(patterns: Sequence[str]) -> list[Path]:
     """Run folders under ``patterns``, none allowed (:func:`read_set` names the option)."""
-    return [d for root in expand_paths(patterns) for d in find_run_dirs(root)]
+    return [shown(d) for root in expand_paths(patterns) for d in find_run_dirs(root)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -214,10 +214,23 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="the baseline's records instead of --episodes' (e.g. the same runs evaluated "
         "without --safety-filter); one per --episodes record, same draws",
     )
+    add_bootstrap_options(parser)
+    return parser.parse_args(argv)
+
+
+def add_bootstrap_options(parser: argparse.ArgumentParser) -> None:
+    """``--resamples``, ``--seed`` (the bootstrap's) and ``--out`` (a new JSON file)."""
     parser.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples")
     parser.add_argument("--seed", type=int, default=0, help="the bootstrap's seed")
     parser.add_argument("--out", type=Path, help="also write the table as JSON here")
-    return parser.parse_args(argv)
+
+
+def check_bootstrap_options(args: argparse.Namespace) -> None:
+    """Raise :class:`ReportError` for too few resamples or an ``--out`` file that exists."""
+    if args.resamples < 100:
+        raise ReportError(f"--resamples: must be >= 100, got {args.resamples}")
+    if args.out is not None and args.out.exists():
+        raise ReportError(f"--out: {args.out} exists; choose another file")
 
 
 def _run_dirs(patterns: Sequence[str]) -> list[Path]:
@@ -230,10 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if not args.near > 0:
             raise ReportError(f"--near: must be > 0 (metres), got {args.near}")
-        if args.resamples < 100:
-            raise ReportError(f"--resamples: must be >= 100, got {args.resamples}")
-        if args.out is not None and args.out.exists():
-            raise ReportError(f"--out: {args.out} exists; choose another file")
+        check_bootstrap_options(args)
         against_episodes = args.against_episodes or args.episodes
         if args.against_episodes and len(args.against_episodes) != len(args.episodes or []):
             raise ReportError(

@@ -17,13 +17,18 @@ import json
 import math
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy import stats as scipy_stats
 
-from omniexp.report.compare import CONFIDENCE, OUTCOMES, read_set
+from omniexp.report.compare import (
+    CONFIDENCE,
+    OUTCOMES,
+    add_bootstrap_options,
+    check_bootstrap_options,
+    read_set,
+)
 from omniexp.report.load import ReportError, run_folders
 from omniexp.report.stats import describe
 
@@ -90,15 +95,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="each run's omniexp.evaluate record instead of test_episodes.jsonl, e.g. "
         "evaluation_fresh_seed20261290.json (several: pooled)",
     )
-    parser.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples")
-    parser.add_argument("--seed", type=int, default=0, help="the bootstrap's seed")
-    parser.add_argument("--out", type=Path, help="also write the table as JSON here")
+    add_bootstrap_options(parser)
     args = parser.parse_args(argv)
     try:
-        if args.resamples < 100:
-            raise ReportError(f"--resamples: must be >= 100, got {args.resamples}")
-        if args.out is not None and args.out.exists():
-            raise ReportError(f"--out: {args.out} exists; choose another file")
+        check_bootstrap_options(args)
         run_dirs = run_folders(args.paths)
         if len(run_dirs) < 2:
             raise ReportError(f"paths: statistics over seeds need >= 2 runs, got {len(run_dirs)}")

@@ -133,6 +133,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A44", "a44_trained_in_filter"),
         ("ANY_POSE_A45", "a45_intervention_penalty"),
         ("ANY_POSE_A46", "a46_actor_every_update"),
+        ("ANY_POSE_A27", "a50_second_vote"),  # row a50: the preset at seeds 5-9
     ],
 )
 def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, folder: str) -> None:
@@ -144,7 +145,8 @@ def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, fo
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose("config", overrides=["experiment=any_pose", *getattr(NOXFILE, recipe)])
     now = flatten_config(OmegaConf.to_container(cfg, resolve=True))
-    ran = OmegaConf.load(ROOT / "results" / "any_pose" / folder / "seed0" / "resolved_config.yaml")
+    first_seed = min((ROOT / "results" / "any_pose" / folder).glob("seed*"))
+    ran = OmegaConf.load(first_seed / "resolved_config.yaml")
     then = flatten_config(OmegaConf.to_container(ran))
     for key in sorted(set(now) | set(then)):
         if key in COSMETIC or key == "seed":

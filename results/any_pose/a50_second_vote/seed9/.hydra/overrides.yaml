@@ -1,0 +1,4 @@
+- experiment=any_pose
+- seed=9
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

@@ -253,7 +253,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for key, low, default in (("steps", 1, 10), ("samples", 2, 1024)):
             value = getattr(args, key)
             if value is not None and not args.searched:
-                raise ReportError(f"--{key}: measures the search; drop it or --no-search")
+                raise ReportError(f"--{key}: sets the search, which --no-search skips; give one")
             if value is not None and value < low:
                 raise ReportError(f"--{key}: must be >= {low}, got {value}")
             setattr(args, key, default if value is None else value)

@@ -35,11 +35,12 @@ from omniexp.report.stats import describe
 
 def t_interval(values: np.ndarray, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """The Student-t interval of the mean of ``values`` (n,); (nan, nan) for n < 2."""
-    n = values.size
-    if n < 2:
+    if values.size < 2:
         return (math.nan, math.nan)
-    half = scipy_stats.t.ppf(0.5 + confidence / 2, n - 1) * values.std(ddof=1) / math.sqrt(n)
-    return (float(values.mean() - half), float(values.mean() + half))
+    low, high = scipy_stats.t.interval(
+        confidence, values.size - 1, loc=values.mean(), scale=scipy_stats.sem(values)
+    )
+    return (float(low), float(high))
 
 
 def seed_table(rates: dict[str, np.ndarray], resamples: int, seed: int) -> list[dict[str, Any]]:
@@ -48,7 +49,7 @@ def seed_table(rates: dict[str, np.ndarray], resamples: int, seed: int) -> list[
     table = []
     for outcome in OUTCOMES:
         values = np.asarray(rates[outcome], dtype=float)
-        d = describe([values], rate=False, n_resamples=resamples, seed=seed)
+        d = describe([values], rate=True, n_resamples=resamples, seed=seed)  # no IQM
         table.append(
             {
                 "outcome": outcome,
@@ -102,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         run_dirs = run_folders(args.paths)
         if len(run_dirs) < 2:
             raise ReportError(f"paths: statistics over seeds need >= 2 runs, got {len(run_dirs)}")
-        runs, _ = read_set(run_dirs, args.episodes, "all", 0.3, "paths")
+        runs, _ = read_set(run_dirs, args.episodes, by="all", near=0.3, option="paths")
         rates = {name: runs.flags[name].mean(axis=1) for name in OUTCOMES}
         table = seed_table(rates, args.resamples, args.seed)
     except ReportError as exc:

@@ -38,13 +38,14 @@ def test_a_collision_passage_is_the_gap_from_the_obstacle_hit_to_the_nearest_sur
 
 
 def test_a_squeeze_is_beside_an_obstacle_in_a_narrow_passage() -> None:
-    end = unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.3, 0.4, 0.25)
+    end = unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.3, 0.4, 0.25, widest=0.31)
     assert end.squeeze
     assert not unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.8, 0.4, 0.25).squeeze
     assert not unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.3, 1.5, 0.25).squeeze
     line = unsafe.summary([end], 1, 20)
     assert line.startswith("1 unsafe ends in 20 episodes of 1 runs: 0 collisions")
     assert "1 exits (1 squeezes, 0 of them narrower than the robot, 1 bounded by the edge)" in line
+    assert line.endswith("; the tasks' widest paths keep >= 0.31 m")
     assert unsafe.summary([], 2, 40) == "no unsafe ends in 40 episodes of 2 runs"
 
 
@@ -69,6 +70,16 @@ def test_cli_finds_the_unsafe_ends_omniexp_evaluate_counts(tmp_path: Path, capsy
     assert {(r[1], int(r[2])): r[4].split()[0] for r in rows} == expected
     assert all(r[8] in ("edge", "obstacle") for r in rows)
     assert all(r[8] == "edge" for r in rows if r[4].startswith("exit"))
+    # the widest path is the task's: recomputed from the draw's episode
+    from omniexp.report.draw import run_draw
+    from omniexp.sim.widest import widest_path_clearance
+
+    _, env, tasks = run_draw(run, 30, int(rows[0][1]))
+    task = tasks[int(rows[0][2])]
+    world = env.task_distribution.world(task.obstacles)
+    assert float(rows[0][9]) == pytest.approx(
+        widest_path_clearance(world, task.start, task.target), abs=0.005
+    )
     assert lines[-1].startswith(f"{len(expected)} unsafe ends in 60 episodes of 1 runs")
     assert unsafe.main([str(run), "--episodes", "0"]) == 2
     # behind the safety filter (as omniexp.evaluate --safety-filter) none is left

@@ -15,11 +15,16 @@ in a collision or off the map, the table gives:
   obstacle hit and the nearest other surface (another obstacle or an edge of the map).
   The robot is ``2 * body_radius`` across;
 * ``between``: what bounds the passage on the far side, ``edge`` or ``obstacle`` (the policy
-  senses obstacles; the edge only with ``state.sense_walls``).
+  senses obstacles; the edge only with ``state.sense_walls``);
+* ``widest``: the margin [m] the task's widest path from start to target keeps from every
+  obstacle and edge (:func:`omniexp.sim.widest.widest_path_clearance`, to about 0.02 m). A
+  squeeze into a passage narrower than the robot on a task whose widest path keeps 0.2 m
+  was the policy's choice, not the task's demand.
 
 The last line counts the unsafe ends by kind and says how many were *squeezes*: beside an
 obstacle (clearance < :data:`BESIDE` m) in a passage narrower than :data:`NARROW` m, and how
-many of those passages the robot does not fit through at all.
+many of those passages the robot does not fit through at all, and the narrowest widest path
+among the tasks.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from omniexp.env.tasks import Task
 from omniexp.errors import USER_ERRORS
 from omniexp.report.draw import add_draw_options, check_draw_options, run_draw
 from omniexp.report.load import ReportError, run_folders
+from omniexp.sim.widest import widest_path_clearance
 
 EDGES = ("left", "right", "bottom", "top")
 BESIDE = 0.5  # [m] clearance to an obstacle that counts as beside it
@@ -58,6 +64,7 @@ class UnsafeEnd:
     passage: float
     robot_diameter: float
     between: str = "edge"  # what bounds the passage: "edge" | "obstacle"
+    widest: float = float("nan")  # [m] the margin of the task's widest path
 
     @property
     def squeeze(self) -> bool:
@@ -137,6 +144,7 @@ def find_unsafe(
                 passage=passage,
                 robot_diameter=2 * radius,
                 between=between,
+                widest=widest_path_clearance(env.world, task.start, task.target),
             )
         )
     return out
@@ -179,10 +187,12 @@ def summary(ends: Sequence[UnsafeEnd], runs: int, episodes: int) -> str:
         )
     widths = np.array([e.passage for e in ends if e.squeeze])
     median = f"; squeeze passage median {np.median(widths):.2f} m" if len(widths) else ""
+    widest = f"; the tasks' widest paths keep >= {min(e.widest for e in ends):.2f} m"
     return (
         f"{len(ends)} unsafe ends in {episodes} episodes of {runs} runs: "
         + ", ".join(parts)
         + median
+        + widest
     )
 
 
@@ -206,14 +216,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ReportError, *USER_ERRORS) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print("| run | draw | episode | layout | kind | step | clearance [m] | passage [m] | between |")
-    print("|---|---:|---:|---:|---|---:|---:|---:|---|")
+    print(
+        "| run | draw | episode | layout | kind | step | clearance [m] | passage [m] | between "
+        "| widest path [m] |"
+    )
+    print("|---|---:|---:|---:|---|---:|---:|---:|---|---:|")
     for d, e in rows:
         kind = e.kind if e.edge is None else f"exit ({e.edge})"
         draw = "test set" if e.seed is None else str(e.seed)
         print(
             f"| {d} | {draw} | {e.episode} | {e.layout_seed} | {kind} | {e.step} | "
-            f"{e.clearance:.2f} | {e.passage:.2f} | {e.between} |"
+            f"{e.clearance:.2f} | {e.passage:.2f} | {e.between} | {e.widest:.2f} |"
         )
     print(summary([e for _, e in rows], len(run_dirs), total))
     return 0

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from omegaconf import OmegaConf
 
+from omniexp.build import make_env
 from omniexp.report import failures
 from omniexp.sim.world import World
 
@@ -124,6 +126,29 @@ def test_groups_by_the_nearer_end_of_the_episode_to_the_maps_edge(tmp_path: Path
     assert [row["episodes"] for row in table.values()] == [1, 1, 2]
     assert table["< 0.75 m"]["out_of_map"] == 1.0
     assert table[">= 1.5 m"]["within_goal"] == 0.5
+
+
+def test_groups_by_the_margin_of_the_widest_path(tmp_path: Path) -> None:
+    """``--by room``: a task's room is capped by its start's own margin from the left edge
+    (x - 0.125 m), where the line above the obstacles leaves more."""
+    tight = ([0.325, 9.0, 0.0], OPEN_LINE[1])  # its disc 0.2 m from the left edge
+    half = ([0.5, 9.0, 0.0], OPEN_LINE[1])  # 0.375 m
+    run = make_run(
+        tmp_path / "run",
+        [
+            episode(tight, out_of_map=True),
+            episode(half, within_goal=True),
+            episode(OPEN_LINE, within_goal=True),  # 0.875 m below the top edge at both ends
+            episode(OPEN_LINE),
+        ],
+    )
+    table = {row["group"]: row for row in failures.failure_table([run], by="room")}
+    assert list(table) == ["< 0.25 m", "0.25-0.5 m", ">= 0.5 m"]
+    assert [row["episodes"] for row in table.values()] == [1, 1, 2]
+    assert table["< 0.25 m"]["out_of_map"] == 1.0
+    assert table[">= 0.5 m"]["within_goal"] == 0.5
+    env = make_env(OmegaConf.load(run / "resolved_config.yaml"), evaluation=True)
+    assert failures.room(env, episode(half), False) == pytest.approx(0.375, abs=0.02)
 
 
 def test_random_layout_episodes_are_grouped_on_their_own_layout() -> None:

@@ -1,4 +1,4 @@
-"""``python -m omniexp.report.failures RUN_OR_SWEEP... [--by line|distance|edge|all]
+"""``python -m omniexp.report.failures RUN_OR_SWEEP... [--by line|distance|edge|room|all]
 [--episodes FILE]``:
 where a policy's test episodes fail.
 
@@ -12,6 +12,9 @@ alone, known before the episode runs:
 * ``distance``: the start-target distance [m], in 2 m bins;
 * ``edge``: how near the map's edge the episode begins or ends: the smaller of the start's
   and the target's distance to the nearest edge [m], in the bins of ``EDGE_BINS``;
+* ``room``: the margin [m] the task's widest path from start to target keeps from every
+  obstacle and edge (:func:`omniexp.sim.widest.widest_path_clearance`; never more than the
+  start's or target's own), in the bins of ``ROOM_BINS``: one and two robot diameters;
 * ``all``: one group, every episode (a record's overall rates with their CI over runs).
 
 Per group: its episodes (pooled over runs, and their share), then the within-goal,
@@ -41,8 +44,10 @@ from omniexp.env.omni_pose_env import OmniPoseEnv
 from omniexp.report.load import ReportError, run_folders
 from omniexp.report.stats import bootstrap_ci
 from omniexp.runfiles import read_resolved_config
+from omniexp.sim.widest import widest_path_clearance
+from omniexp.sim.world import World
 
-GROUPINGS = ("line", "distance", "edge", "all")
+GROUPINGS = ("line", "distance", "edge", "room", "all")
 DISTANCE_BIN = 2.0  # [m]
 EDGE_BINS = (0.75, 1.5)  # [m]
 EDGE_GROUPS = (
@@ -50,11 +55,18 @@ EDGE_GROUPS = (
     f"{EDGE_BINS[0]:g}-{EDGE_BINS[1]:g} m",
     f">= {EDGE_BINS[1]:g} m",
 )
+ROOM_BINS = (0.25, 0.5)  # [m] one and two diameters of the paper's robot
+ROOM_GROUPS = (
+    f"< {ROOM_BINS[0]:g} m",
+    f"{ROOM_BINS[0]:g}-{ROOM_BINS[1]:g} m",
+    f">= {ROOM_BINS[1]:g} m",
+)
 #: the first column's heading per grouping
 HEADINGS = {
     "line": "straight line start-target",
     "distance": "start-target distance",
     "edge": "start or target from the map's edge",
+    "room": "margin of the widest path start-target",
     "all": "episodes",
 }
 OUTCOMES = ("within_goal", "collision", "out_of_map", "stalled", "off_heading")
@@ -105,9 +117,32 @@ def edge_group(distance: float) -> str:
     return EDGE_GROUPS[sum(distance >= bound for bound in EDGE_BINS)]
 
 
+#: widest-path margins [m] already computed, by task (obstacles, start, target): the runs of
+#: a set share their episodes
+_ROOM: dict[tuple[bytes, tuple[float, ...], tuple[float, ...]], float] = {}
+
+
+def room(env: OmniPoseEnv, row: dict[str, Any], generated: bool) -> float:
+    """The margin [m] of the widest path from episode ``row``'s start to its target."""
+    obstacles = np.ascontiguousarray(episode_obstacles(env, row, generated), dtype=float)
+    key = (obstacles.tobytes(), tuple(row["start"][:2]), tuple(row["target"][:2]))
+    if key not in _ROOM:
+        w = env.world
+        world = World(w.width, w.height, obstacles, w.robot_radius)
+        _ROOM[key] = widest_path_clearance(world, np.array(key[1]), np.array(key[2]))
+    return _ROOM[key]
+
+
+def room_group(margin: float) -> str:
+    """The ``ROOM_GROUPS`` name of a widest path's margin [m]."""
+    return ROOM_GROUPS[sum(margin >= bound for bound in ROOM_BINS)]
+
+
 def group_of(by: str, env: OmniPoseEnv, row: dict[str, Any], generated: bool, near: float) -> str:
     if by == "all":
         return "all"
+    if by == "room":
+        return room_group(room(env, row, generated))
     if by == "edge":
         return edge_group(edge_distance(env, row))
     if by == "line":
@@ -153,6 +188,8 @@ def group_order(by: str, name: str) -> tuple[float, str]:
         return (0.0, name)
     if by == "edge":
         return (float(EDGE_GROUPS.index(name)), name)
+    if by == "room":
+        return (float(ROOM_GROUPS.index(name)), name)
     if by == "line":
         return (["clear", "blocked"].index(name) if name in ("clear", "blocked") else 0.5, name)
     return (float(name.split("-")[0]), name)

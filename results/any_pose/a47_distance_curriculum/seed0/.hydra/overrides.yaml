@@ -1,0 +1,7 @@
+- experiment=any_pose
+- env.task.distance_curriculum_episodes=100
+- env.task.curriculum_start_distance=2.0
+- seed=0
+- trainer.progress=false
+- trainer.checkpoint_interval=100000
+- trainer.resume=true

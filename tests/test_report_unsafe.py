@@ -46,6 +46,8 @@ def test_a_squeeze_is_beside_an_obstacle_in_a_narrow_passage() -> None:
     assert line.startswith("1 unsafe ends in 20 episodes of 1 runs: 0 collisions")
     assert "1 exits (1 squeezes, 0 of them narrower than the robot, 1 bounded by the edge)" in line
     assert line.endswith("; the tasks' widest paths keep >= 0.31 m")
+    unknown = unsafe.UnsafeEnd(None, 0, 1, "exit", "left", 10, 0.3, 0.4, 0.25)
+    assert unsafe.summary([unknown], 1, 20).endswith("median 0.40 m")  # no widest path given
     assert unsafe.summary([], 2, 40) == "no unsafe ends in 40 episodes of 2 runs"
 
 

@@ -144,6 +144,7 @@ def find_unsafe(
                 passage=passage,
                 robot_diameter=2 * radius,
                 between=between,
+                # env.world is the task's since run_episode reset the env onto it
                 widest=widest_path_clearance(env.world, task.start, task.target),
             )
         )
@@ -187,7 +188,8 @@ def summary(ends: Sequence[UnsafeEnd], runs: int, episodes: int) -> str:
         )
     widths = np.array([e.passage for e in ends if e.squeeze])
     median = f"; squeeze passage median {np.median(widths):.2f} m" if len(widths) else ""
-    widest = f"; the tasks' widest paths keep >= {min(e.widest for e in ends):.2f} m"
+    known = [e.widest for e in ends if not np.isnan(e.widest)]
+    widest = f"; the tasks' widest paths keep >= {min(known):.2f} m" if known else ""
     return (
         f"{len(ends)} unsafe ends in {episodes} episodes of {runs} runs: "
         + ", ".join(parts)

@@ -1,0 +1,3 @@
+- experiment=any_pose
+- seed=0
+- trainer.progress=false

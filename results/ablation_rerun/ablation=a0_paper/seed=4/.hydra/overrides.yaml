@@ -1,0 +1,4 @@
+- ablation=a0_paper
+- seed=4
+- trainer.skip_done=True
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a1_normalize
+- seed=3
+- trainer.skip_done=True
+- trainer.progress=False

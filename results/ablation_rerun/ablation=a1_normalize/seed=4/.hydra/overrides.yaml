@@ -1,0 +1,4 @@
+- ablation=a1_normalize
+- seed=4
+- trainer.skip_done=True
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a2_horizon
+- seed=2
+- trainer.skip_done=True
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a3_shaped
+- seed=4
+- trainer.skip_done=True
+- trainer.progress=False

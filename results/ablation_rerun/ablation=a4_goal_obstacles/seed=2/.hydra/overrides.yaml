@@ -1,0 +1,4 @@
+- ablation=a4_goal_obstacles
+- seed=2
+- trainer.skip_done=True
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a5_exploring_starts
+- seed=3
+- trainer.skip_done=True
+- trainer.progress=False

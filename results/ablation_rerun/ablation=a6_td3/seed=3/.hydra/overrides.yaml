@@ -1,0 +1,4 @@
+- ablation=a6_td3
+- seed=3
+- trainer.skip_done=True
+- trainer.progress=False

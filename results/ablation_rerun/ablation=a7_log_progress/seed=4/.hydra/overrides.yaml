@@ -1,0 +1,4 @@
+- ablation=a7_log_progress
+- seed=4
+- trainer.skip_done=True
+- trainer.progress=False

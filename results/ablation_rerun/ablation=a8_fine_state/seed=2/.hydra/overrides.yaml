@@ -1,0 +1,4 @@
+- ablation=a8_fine_state
+- seed=2
+- trainer.skip_done=True
+- trainer.progress=False

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from omniexp.sim.widest import clearance, widest_path_clearance
+from omniexp.sim.widest import widest_path_clearance
 from omniexp.sim.world import World
 
 H = 0.02  # the grid spacing the tests ask for: the answers hold to about one spacing
@@ -16,7 +16,7 @@ def test_an_empty_map_leaves_the_ends_own_margin() -> None:
     # the start is 0.5 m from the left edge: its disc keeps 0.375 m, the goal's 4.875 m
     got = widest_path_clearance(world, np.array([0.5, 5.0, 0.0]), np.array([5.0, 5.0, 1.0]), H)
     assert got == pytest.approx(0.375, abs=H)
-    assert clearance(world, np.array([[0.5, 5.0]]))[0] == pytest.approx(0.375)
+    assert world.clearance(np.array([[0.5, 5.0]]))[0] == pytest.approx(0.375)
 
 
 def test_a_wall_of_obstacles_leaves_the_widest_of_its_gaps() -> None:

@@ -45,7 +45,6 @@ from omniexp.report.load import ReportError, run_folders
 from omniexp.report.stats import bootstrap_ci
 from omniexp.runfiles import read_resolved_config
 from omniexp.sim.widest import widest_path_clearance
-from omniexp.sim.world import World
 
 GROUPINGS = ("line", "distance", "edge", "room", "all")
 DISTANCE_BIN = 2.0  # [m]
@@ -127,8 +126,7 @@ def room(env: OmniPoseEnv, row: dict[str, Any], generated: bool) -> float:
     obstacles = np.ascontiguousarray(episode_obstacles(env, row, generated), dtype=float)
     key = (obstacles.tobytes(), tuple(row["start"][:2]), tuple(row["target"][:2]))
     if key not in _ROOM:
-        w = env.world
-        world = World(w.width, w.height, obstacles, w.robot_radius)
+        world = env.task_distribution.world(obstacles)
         _ROOM[key] = widest_path_clearance(world, np.array(key[1]), np.array(key[2]))
     return _ROOM[key]
 

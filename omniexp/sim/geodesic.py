@@ -52,11 +52,7 @@ def sight_margin(world: World, goal: np.ndarray, clearance: float) -> np.ndarray
     goal = np.asarray(goal, dtype=float)[..., :2]
     if clearance <= 0:
         return np.zeros(goal.shape[:-1])
-    x, y, r = goal[..., 0], goal[..., 1], world.robot_radius
-    wall = np.minimum(
-        np.minimum(x - r, world.width - x - r), np.minimum(y - r, world.height - y - r)
-    )
-    own = np.minimum(world.obstacle_clearance(goal), wall)
+    own = world.clearance(goal)
     # a hair below the goal's own gap, so that a segment ending there, whose clearance is
     # that gap computed another way, is not out of sight by rounding
     return np.clip(own - 1e-9, 0.0, clearance)

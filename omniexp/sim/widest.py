@@ -20,15 +20,6 @@ from omniexp.sim.world import World
 _EIGHT = np.ones((3, 3), dtype=bool)
 
 
-def clearance(world: World, xy: np.ndarray) -> np.ndarray:
-    """The gap [m] between a robot disc at each of points (M, 2) and the nearest obstacle
-    surface or map edge; (M,), negative where the disc overlaps one."""
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    x, y, r = xy[:, 0], xy[:, 1], world.robot_radius
-    walls = np.minimum(np.minimum(x, world.width - x), np.minimum(y, world.height - y)) - r
-    return np.minimum(walls, world.obstacle_clearance(xy))
-
-
 def widest_path_clearance(
     world: World, start: np.ndarray, goal: np.ndarray, resolution: float = 0.02, tol: float = 1e-3
 ) -> float:
@@ -44,13 +35,13 @@ def widest_path_clearance(
     xs = np.arange(0.0, world.width + 0.5 * resolution, resolution)
     ys = np.arange(0.0, world.height + 0.5 * resolution, resolution)
     gx, gy = np.meshgrid(xs, ys)
-    field = clearance(world, np.stack([gx.ravel(), gy.ravel()], axis=1)).reshape(gy.shape)
+    field = world.clearance(np.stack([gx, gy], axis=-1))  # (ny, nx)
     nodes = [
         (int(np.clip(round(y / resolution), 0, len(ys) - 1)),
          int(np.clip(round(x / resolution), 0, len(xs) - 1)))
         for x, y in ends
     ]  # fmt: skip
-    cap = float(clearance(world, ends).min())
+    cap = float(world.clearance(ends).min())
 
     def joined(margin: float) -> bool:
         labels, _ = ndimage.label(field >= margin, structure=_EIGHT)

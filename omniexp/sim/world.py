@@ -86,6 +86,13 @@ class World:
         gap = np.linalg.norm(delta, axis=-1) - self.obstacles[:, 2] - self.robot_radius
         return gap.min(axis=-1)
 
+    def clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Gap [m] between robot discs at xy (..., 2) and the nearest obstacle surface or map
+        edge; shape xy's minus its last axis, negative where a disc overlaps one."""
+        x, y = xy[..., 0], xy[..., 1]
+        walls = np.minimum(np.minimum(x, self.width - x), np.minimum(y, self.height - y))
+        return np.minimum(walls - self.robot_radius, self.obstacle_clearance(xy))
+
     def swept_collision(self, start_xy: np.ndarray, end_xy: np.ndarray) -> np.ndarray:
         """Whether the robot disc moving on segments start -> end (N, 2) touches an obstacle."""
         if len(self.obstacles) == 0:

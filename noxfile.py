@@ -327,6 +327,10 @@ ANY_POSE_A47 = [
     "env.task.distance_curriculum_episodes=100",
     "env.task.curriculum_start_distance=2.0",
 ]
+#: a27 with tight tasks oversampled: 30% of the training tasks have their start or target
+#: within 0.25 m of an obstacle or edge (about 37% of the training tasks then have less than
+#: 0.25 m of room, against a tenth of the plain distribution, where a27 ends unsafe in 5.4%)
+ANY_POSE_A51 = [*ANY_POSE_A27, "env.task.tight_fraction=0.3", "env.task.tight_margin=0.25"]
 ANY_POSE_A18 = [
     *ANY_POSE_A12,
     "+reward.terms.near_target={_target_:omniexp.env.rewards.NearTargetPenalty,c:2.0,radius:0.1}",
@@ -449,6 +453,7 @@ REPRODUCE = [
     ("any_pose_a45", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A45, "seed=range(0,2)"]),
     ("any_pose_a46", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A46, "seed=range(0,2)"]),
     ("any_pose_a47", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A47, "seed=range(0,2)"]),
+    ("any_pose_a51", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A51, "seed=range(0,2)"]),
     # row a49: a28's configuration at five seeds, for the critics' vote (python -m omniexp.ensemble)
     ("any_pose_a49", "omniexp.run", ["experiment=any_pose", *ANY_POSE_A28, "seed=range(0,5)"]),
     # row a50: the preset at seeds 5-9, a second five-seed vote disjoint from a48's (seeds 0-4)

@@ -146,6 +146,8 @@ RULES: tuple[tuple[str, Callable[[Any], bool], str], ...] = (
     ("env.task.obstacle_curriculum_episodes", _int_ge(0), "an integer >= 0 (0: off)"),
     ("env.task.distance_curriculum_episodes", _int_ge(0), "an integer >= 0 (0: off)"),
     ("env.task.curriculum_start_distance", _gt(0), "> 0 (metres)"),
+    ("env.task.tight_fraction", lambda v: _is_num(v) and 0 <= v <= 1, "in [0, 1] (0: off)"),
+    ("env.task.tight_margin", _gt(0), "> 0 (metres)"),
     ("state.path_resolution", _gt(0), "> 0 (metres)"),
     ("action.power", _gt(0), "> 0 (wheel speed = limit * sign(a) |a|^power; 1: the paper)"),
     ("reward.scale", _gt(0), "> 0"),

@@ -85,6 +85,8 @@ ADDED_KEYS: dict[str, Any] = {
     "reward.terms.progress.clearance": 0.0,
     "env.task.distance_curriculum_episodes": 0,
     "env.task.curriculum_start_distance": 2.0,
+    "env.task.tight_fraction": 0.0,
+    "env.task.tight_margin": 0.25,
     "agent.preactivation_penalty": 0.0,
     "agent.search_samples": 0,
     "agent.search_states": 64,

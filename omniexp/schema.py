@@ -51,6 +51,8 @@ class TaskConfig:
     obstacle_curriculum_episodes: int = 0  # > 0: random layouts grow from 0 to all obstacles
     distance_curriculum_episodes: int = 0  # > 0: start-target distance bound grows to the map's
     curriculum_start_distance: float = 2.0  # the bound [m] at the first training episode
+    tight_fraction: float = 0.0  # share of training tasks with an end near an obstacle or edge
+    tight_margin: float = 0.25  # [m] how near (> pose_margin)
 
 
 @dataclass

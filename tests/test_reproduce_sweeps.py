@@ -64,6 +64,8 @@ ADDED_OFF = {
     "env.task.obstacle_curriculum_episodes": 0,
     "env.task.distance_curriculum_episodes": 0,
     "env.task.curriculum_start_distance": 2.0,
+    "env.task.tight_fraction": 0.0,
+    "env.task.tight_margin": 0.25,
     "trainer.candidate_actors": ("online",),
     "env.num_envs": 1,
     "network.critic_layer_norm": False,

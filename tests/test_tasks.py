@@ -13,6 +13,7 @@ from test_trainer import compose_tiny, run_killed_and_resumed
 
 from omniexp.build import ConfigError, make_env, make_trainer
 from omniexp.env.tasks import LAYOUT_SEEDS, episode_set
+from omniexp.sim.widest import widest_path_clearance
 
 RANDOM = ["env.task.start=random", "env.task.target=random", "env.task.layout=random"]
 
@@ -93,6 +94,11 @@ def test_a_fixed_task_draws_nothing_new() -> None:
             "env.task.distance_curriculum_episodes=5 env.task.curriculum_start_distance=1.0",
             r"env\.task\.curriculum_start_distance: must be > env\.task\.min_target_distance",
         ),
+        ("env.task.tight_fraction=1.5", r"env\.task\.tight_fraction: must be in \[0, 1\]"),
+        (
+            "env.task.tight_fraction=0.5 env.task.tight_margin=0.1",
+            r"env\.task\.tight_margin: must be > env\.task\.pose_margin",
+        ),
     ],
 )
 def test_impossible_task_settings_are_one_line_config_errors(
@@ -172,3 +178,61 @@ def test_the_distance_curriculum_bounds_training_tasks_only(parts: list[str]) ->
     again.set_state(state)
     env.reset(), again.reset()
     np.testing.assert_array_equal(env.target, again.target)
+
+
+def _end_margins(env: Any) -> tuple[float, float]:
+    """The start's and target's own margins [m] to the nearest obstacle or edge."""
+    gaps = env.task_distribution.world(env.world.obstacles).clearance(
+        np.array([env.start[:2], env.target[:2]])
+    )
+    return float(gaps[0]), float(gaps[1])
+
+
+def test_tight_tasks_are_drawn_as_often_as_configured_in_training_only() -> None:
+    cfg = compose_tiny(*RANDOM, "env.task.tight_fraction=1.0")
+    env = make_env(cfg)
+    env.reset(seed=4)
+    margins = [_end_margins(env)]
+    rooms = [widest_path_clearance(env.world, env.start, env.target, resolution=0.05)]
+    for _ in range(29):
+        env.reset()
+        margins.append(_end_margins(env))
+        rooms.append(widest_path_clearance(env.world, env.start, env.target, resolution=0.05))
+    # every task has an end between pose_margin and tight_margin, so little room on the way
+    assert all(min(m) < 0.25 and min(m) > 0.2 for m in margins)
+    assert max(rooms) < 0.25 + 0.05
+    # the end is chosen evenly: both starts and targets are the tight one
+    assert sum(m[0] < 0.25 for m in margins) >= 5 and sum(m[1] < 0.25 for m in margins) >= 5
+
+    def tight_share(fraction: float) -> float:
+        env = make_env(compose_tiny(*RANDOM, f"env.task.tight_fraction={fraction}"))
+        env.reset(seed=5)
+        tight = [min(_end_margins(env)) < 0.25]
+        for _ in range(199):
+            env.reset()
+            tight.append(min(_end_margins(env)) < 0.25)
+        return float(np.mean(tight))
+
+    plain, half = tight_share(0.0), tight_share(0.5)
+    assert plain < 0.25 and 0.4 < half < 0.75  # plain ~0.1, half ~0.5 + 0.5 * plain
+    # evaluation sets are drawn from the plain distribution, the option or not
+    plain_env = make_env(compose_tiny(*RANDOM))
+    for split in ("validation", "test"):
+        a = episode_set(env.task_distribution, env.configured_task, 1, 10, split)
+        b = episode_set(plain_env.task_distribution, plain_env.configured_task, 1, 10, split)
+        assert [_key(t) for t in a] == [_key(t) for t in b]
+
+
+def test_tight_tasks_resume_with_the_env() -> None:
+    cfg = compose_tiny(*RANDOM, "env.task.tight_fraction=0.5")
+    env = make_env(cfg)
+    env.reset(seed=6)
+    for _ in range(3):
+        env.reset()
+    again = make_env(cfg)
+    again.reset(seed=99)
+    again.set_state(env.get_state())
+    for _ in range(5):
+        env.reset(), again.reset()
+        np.testing.assert_array_equal(env.start, again.start)
+        np.testing.assert_array_equal(env.target, again.target)

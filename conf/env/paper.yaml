@@ -33,3 +33,5 @@ task:                          # each episode's layout, start, target (omniexp/e
   obstacle_curriculum_episodes: 0   # > 0: random layouts grow from 0 to all obstacles over N episodes
   distance_curriculum_episodes: 0   # > 0: start and target at most a bound apart, growing over N episodes
   curriculum_start_distance: 2.0    # m: that bound at the first training episode (to the diagonal at N)
+  tight_fraction: 0.0          # share of training tasks with one end within tight_margin of an obstacle or edge
+  tight_margin: 0.25           # m: that bound (> pose_margin)

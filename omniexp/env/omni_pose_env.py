@@ -403,6 +403,7 @@ class OmniPoseEnv(gym.Env[np.ndarray, np.ndarray]):
                 random_start=exploring,
                 obstacle_count=self.task_distribution.curriculum_count(self._train_tasks),
                 max_distance=self.task_distribution.curriculum_max_distance(self._train_tasks),
+                tight=self.task_distribution.draw_tight(self.np_random),
             )
             self._train_tasks += 1
         self._apply_task(task if task is not None else self._configured)

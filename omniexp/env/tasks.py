@@ -106,6 +106,13 @@ class TaskDistribution:
             ``curriculum_start_distance`` [m] growing linearly to the map's diagonal (no
             bound) over this many episodes; evaluation episodes are never bounded. 0: off.
         curriculum_start_distance: [m] the bound at episode 0 (> ``min_target_distance``).
+        tight_fraction: in [0, 1]: the share of training tasks (with a random start or
+            target) drawn *tight*: one random end's disc keeps at most ``tight_margin`` [m]
+            from the nearest obstacle or edge (and more than ``pose_margin``). A task's widest
+            path never keeps more room than its ends, so these tasks have less than
+            ``tight_margin`` of room; untight draws are the plain distribution (which has such
+            tasks too, about a tenth at 0.25 m). Evaluation episodes are never forced. 0: off.
+        tight_margin: [m] that bound (> ``pose_margin``).
     """
 
     start: str = "fixed"
@@ -121,6 +128,8 @@ class TaskDistribution:
     obstacle_curriculum_episodes: int = 0
     distance_curriculum_episodes: int = 0
     curriculum_start_distance: float = 2.0
+    tight_fraction: float = 0.0
+    tight_margin: float = 0.25
 
     def __post_init__(self) -> None:
         for part in ("start", "target", "layout"):
@@ -146,6 +155,15 @@ class TaskDistribution:
             )
         if not self.pose_margin >= 0:
             raise TaskError(f"env.task.pose_margin: must be >= 0 (metres), got {self.pose_margin}")
+        if not 0 <= self.tight_fraction <= 1:
+            raise TaskError(
+                f"env.task.tight_fraction: must be in [0, 1] (0: off), got {self.tight_fraction}"
+            )
+        if self.tight_fraction > 0 and not self.tight_margin > self.pose_margin:
+            raise TaskError(
+                "env.task.tight_margin: must be > env.task.pose_margin "
+                f"({self.pose_margin} m), got {self.tight_margin}"
+            )
         reach = self.robot_radius + self.pose_margin
         diagonal = math.hypot(self.width - 2 * reach, self.height - 2 * reach)
         if not 0 <= self.min_target_distance < diagonal:
@@ -174,6 +192,14 @@ class TaskDistribution:
             return None
         low, diagonal = self.curriculum_start_distance, math.hypot(self.width, self.height)
         return low + (diagonal - low) * episode / n
+
+    def draw_tight(self, rng: np.random.Generator) -> bool:
+        """Whether the next training task is forced tight; draws from ``rng`` only when the
+        option is on and a start or target is random (so it leaves other streams as they
+        were)."""
+        if self.tight_fraction <= 0 or not (self.start == "random" or self.target == "random"):
+            return False
+        return bool(rng.random() < self.tight_fraction)
 
     @property
     def randomizes(self) -> bool:
@@ -205,13 +231,15 @@ class TaskDistribution:
         layout_seed: int | None = None,
         obstacle_count: int | None = None,
         max_distance: float | None = None,
+        tight: bool = False,
     ) -> Task:
         """One task drawn from ``rng``; ``fixed`` supplies the parts that are ``fixed``.
         ``random_start`` forces a random start (evaluation episodes, exploring starts);
         ``layout_seed`` takes that layout of the random-layout generator;
         ``obstacle_count`` overrides how many obstacles a random layout has (curriculum);
         ``max_distance`` [m] bounds how far a random target (or a random start, to a fixed
-        target) is from the other pose (curriculum).
+        target) is from the other pose (curriculum); ``tight`` draws one random end (start
+        or target, evenly when both are) within ``tight_margin`` of an obstacle or edge.
 
         Raises:
             TaskError: no free start or target was found on the layout.
@@ -227,15 +255,25 @@ class TaskDistribution:
             seed, obstacles = fixed.layout_seed, fixed.obstacles
         world = self.world(obstacles)
         start, target = fixed.start, fixed.target
-        if self.start == "random" or random_start:
-            start = self._free_pose(world, rng, "start", None, seed)
+        random_start = self.start == "random" or random_start
+        tight_end = None
+        if tight:
+            ends = [e for e, on in (("start", random_start), ("target", self.target == "random"))
+                    if on]  # fmt: skip
+            tight_end = ends[int(rng.integers(len(ends)))] if len(ends) > 1 else ends[0]
+        if tight and not ends:
+            tight_end = None
+        if random_start:
+            start = self._free_pose(world, rng, "start", None, seed, tight=tight_end == "start")
         if self.target == "random":
-            target = self._free_pose(world, rng, "target", start, seed, max_distance)
-        elif self.start == "random" or random_start:
+            target = self._free_pose(
+                world, rng, "target", start, seed, max_distance, tight=tight_end == "target"
+            )
+        elif random_start:
             for _ in range(MAX_TRIES):  # a start far enough from the fixed target
                 if self._apart(start, target, max_distance):
                     break
-                start = self._free_pose(world, rng, "start", None, seed)
+                start = self._free_pose(world, rng, "start", None, seed, tight=tight_end == "start")
             else:
                 raise self._not_found("start", seed, max_distance)
         return Task(start=start, target=target, obstacles=obstacles, layout_seed=seed)
@@ -248,14 +286,17 @@ class TaskDistribution:
         away_from: np.ndarray | None,
         layout_seed: int,
         max_distance: float | None = None,
+        tight: bool = False,
     ) -> np.ndarray:
         for _ in range(MAX_TRIES):
             pose = random_free_pose(world, rng, self.pose_margin)
             if pose is None:
                 break
+            if tight and not world.clearance(np.array(pose[:2]))[()] < self.tight_margin:
+                continue
             if away_from is None or self._apart(pose, away_from, max_distance):
                 return np.array(pose)
-        raise self._not_found(part, layout_seed, max_distance)
+        raise self._not_found(part, layout_seed, max_distance, tight)
 
     def _apart(
         self,
@@ -269,11 +310,12 @@ class TaskDistribution:
         return d >= self.min_target_distance and (max_distance is None or d <= max_distance)
 
     def _not_found(
-        self, part: str, layout_seed: int, max_distance: float | None = None
+        self, part: str, layout_seed: int, max_distance: float | None = None, tight: bool = False
     ) -> TaskError:
         within = "" if max_distance is None else f" and within {max_distance:.3f} m"
+        near = f" (and within {self.tight_margin} m of one: env.task.tight_margin)" if tight else ""
         return TaskError(
-            f"env.task.{part}: no free pose {self.pose_margin} m from walls and obstacles "
+            f"env.task.{part}: no free pose {self.pose_margin} m from walls and obstacles{near} "
             f"and {self.min_target_distance} m{within} from the other pose on layout "
             f"{layout_seed}; lower env.task.pose_margin or env.task.min_target_distance"
         )

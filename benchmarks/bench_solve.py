@@ -3,8 +3,17 @@ target, omniexp's configuration against the SB3 peer, one after the other on one
 
 ``python benchmarks/bench_solve.py [--tasks any_pose paper_map_any_start] [--seed S]
 [--target 0.9] [--peer-max-minutes M] [--peer-net 256,256] [--peer-batch 256] [--keep DIR]
-[--out FILE] [OVERRIDES...]`` (``nox -s bench -- solve [...]``). Hours: each peer runs up
-to ``--peer-max-minutes`` (240) per task.
+[--peer-checkpoint-minutes 20] [--resume] [--out FILE] [OVERRIDES...]`` (``nox -s bench --
+solve [...]``). Hours: each peer runs up to ``--peer-max-minutes`` (240) per task and per
+call.
+
+``--keep DIR --resume`` continues a benchmark that ``--keep DIR`` left unfinished, for a
+peer that needs longer than one machine session: a finished omniexp run in DIR is read, not
+run again (one that did not finish is trained afresh, ``trainer.overwrite=true``: its time
+to solve must be one uninterrupted run's); a peer that stopped by time, or was killed, goes
+on from its last checkpoint (benchmarks/peer_sb3.py ``--resume``; saved every
+``--peer-checkpoint-minutes``), its wall time and validations counting every part; a peer
+that stopped at the target rate or its budget is read.
 
 Per task (an ``experiment=`` preset), in fresh processes:
 
@@ -63,14 +72,25 @@ def omniexp_rows(run_dir: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def run_omniexp(task: str, seed: int, out: Path, overrides: list[str]) -> dict[str, Any]:
+def finished(run_dir: Path) -> bool:
+    """Whether the omniexp run in ``run_dir`` ended (``status.json`` says ``ok``)."""
+    status = run_dir / "status.json"
+    return status.is_file() and json.loads(status.read_text()).get("status") == "ok"
+
+
+def run_omniexp(
+    task: str, seed: int, out: Path, overrides: list[str], resume: bool = False
+) -> dict[str, Any]:
     """``python -m omniexp.run experiment=TASK seed=S [overrides]`` into ``out``; its rows
-    and totals."""
-    cmd = [
-        sys.executable, "-m", "omniexp.run", f"experiment={task}", f"seed={seed}", *overrides,
-        "trainer.progress=false", f"hydra.run.dir={out}",
-    ]  # fmt: skip
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    and totals. ``resume``: read a finished run in ``out`` instead, and train afresh over
+    an unfinished one."""
+    if not (resume and finished(out)):
+        fresh = ["trainer.overwrite=true"] if resume and out.exists() else []
+        cmd = [
+            sys.executable, "-m", "omniexp.run", f"experiment={task}", f"seed={seed}",
+            *overrides, *fresh, "trainer.progress=false", f"hydra.run.dir={out}",
+        ]  # fmt: skip
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
     metrics = json.loads((out / "metrics.json").read_text())
     cfg = OmegaConf.load(out / "resolved_config.yaml")
     return {
@@ -82,17 +102,39 @@ def run_omniexp(task: str, seed: int, out: Path, overrides: list[str]) -> dict[s
 
 
 def run_peer(
-    task: str, seed: int, out: Path, interval: int, target: float, minutes: float, extra: list[str]
+    task: str,
+    seed: int,
+    out: Path,
+    interval: int,
+    target: float,
+    minutes: float,
+    extra: list[str],
+    checkpoint_minutes: float = 20.0,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """benchmarks/peer_sb3.py on ``task``, validated every ``interval`` steps, stopped at
-    ``target`` or after ``minutes``; ``extra``: its further arguments (options, then Hydra
-    overrides); its rows and totals."""
-    cmd = [
-        sys.executable, str(ROOT / "peer_sb3.py"), "--experiment", task, "--seed", str(seed),
-        "--out", str(out), "--eval-interval", str(interval), "--stop-at", str(target),
-        "--max-minutes", str(minutes), *extra,
+    ``target`` or after ``minutes``, checkpointed every ``checkpoint_minutes``; ``extra``:
+    its further arguments (options, then Hydra overrides); its rows and totals.
+    ``resume``: a peer in ``out`` that stopped at the rate or its budget is read; one that
+    stopped by time or was killed continues from its checkpoint (``extra`` then unused: the
+    folder keeps its own options)."""
+    metrics_file = out / "metrics.json"
+    stopped = json.loads(metrics_file.read_text())["stopped"] if metrics_file.is_file() else None
+    can_continue = (out / "checkpoint" / "progress.json").is_file()
+    common = [
+        sys.executable, str(ROOT / "peer_sb3.py"), "--out", str(out),
+        "--eval-interval", str(interval), "--stop-at", str(target), "--max-minutes",
+        str(minutes), "--checkpoint-minutes", str(checkpoint_minutes),
     ]  # fmt: skip
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    if resume and stopped in ("rate", "budget"):
+        cmd = None
+    elif resume and can_continue:
+        cmd = [*common, "--resume"]
+    else:
+        cmd = [*common, "--experiment", task, "--seed", str(seed), *extra]
+        cmd += ["--overwrite"] if resume and out.exists() else []  # a part with no checkpoint
+    if cmd is not None:
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
     metrics = json.loads((out / "metrics.json").read_text())
     log = out / "evaluations.jsonl"
     lines = log.read_text().splitlines() if log.exists() else []
@@ -105,6 +147,7 @@ def run_peer(
         "env_steps": int(metrics["env_steps"]),
         "wall_time_s": float(metrics["wall_time_s"]),
         "stopped": metrics["stopped"],
+        "parts": 1 + int(metrics.get("resumed", 0)),
     }
 
 
@@ -140,11 +183,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--peer-net", default="256,256", help="peer nets (zoo: 512,512,512)")
     parser.add_argument("--peer-batch", type=int, default=256, help="peer batch (zoo: 512)")
     parser.add_argument("--keep", type=Path, help="keep the run folders under this folder")
+    parser.add_argument(
+        "--peer-checkpoint-minutes", type=float, default=20.0, help="peer checkpoints (20)"
+    )
+    parser.add_argument("--resume", action="store_true", help="continue what --keep DIR left")
     parser.add_argument("--out", default="benchmarks/results/solve.json", help="JSON path")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of both sides' config")
     args = parser.parse_args(argv)
     if not 0 < args.target <= 1 or args.peer_max_minutes <= 0:
         parser.error("--target: must be in (0, 1]; --peer-max-minutes: must be > 0")
+    if args.resume and args.keep is None:
+        parser.error("--resume: needs --keep DIR, the folder of the benchmark to continue")
+    if not args.peer_checkpoint_minutes > 0:
+        parser.error("--peer-checkpoint-minutes: must be > 0")
     sys.path.insert(0, str(ROOT))
     from bench_vector_env import cpu_name
 
@@ -160,10 +211,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         base = args.keep or Path(tmp)
         for task in args.tasks:
             folder = base / f"{task}_seed{args.seed}"
-            omniexp = run_omniexp(task, args.seed, folder / "omniexp", args.overrides)
+            omniexp = run_omniexp(
+                task, args.seed, folder / "omniexp", args.overrides, resume=args.resume
+            )
             sb3 = run_peer(
                 task, args.seed, folder / "sb3", omniexp["eval_interval"], args.target,
                 args.peer_max_minutes, [*peer_extra, *args.overrides],
+                args.peer_checkpoint_minutes, resume=args.resume,
             )  # fmt: skip
             row = {"omniexp": omniexp, "sb3": sb3, **compare(omniexp, sb3, args.target)}
             result["tasks"][task] = row

@@ -132,3 +132,32 @@ def test_a_tiny_benchmark_runs_both_sides_on_the_same_schedule(bench: Any, tmp_p
     assert task["sb3"]["stopped"] in ("budget", "rate")
     assert task["ratio_kind"] in ("=", ">", "<", "none")
     assert (tmp_path / "runs" / "any_pose_seed0" / "sb3" / "evaluations.jsonl").exists()
+
+
+@pytest.mark.slow
+def test_a_benchmark_left_unfinished_goes_on_where_it_stopped(bench: Any, tmp_path: Path) -> None:
+    runs, out = tmp_path / "runs", tmp_path / "solve.json"
+    args = ["--tasks", "any_pose", "--target", "1.0", "--peer-net", "16,16"]
+    args += ["--peer-batch", "16", "--keep", str(runs), "--out", str(out)]
+    # the peer stops by time at once, leaving a checkpoint short of its budget
+    first = bench.main([*args, "--peer-max-minutes", "0.0001", *TINY_TASK])
+    sb3 = first["tasks"]["any_pose"]["sb3"]
+    assert sb3["stopped"] == "time" and sb3["env_steps"] < 1600 and sb3["parts"] == 1
+    omniexp_metrics = runs / "any_pose_seed0" / "omniexp" / "metrics.json"
+    written = omniexp_metrics.stat().st_mtime_ns
+    again = bench.main([*args, "--peer-max-minutes", "5", "--resume", *TINY_TASK])
+    task = again["tasks"]["any_pose"]
+    # omniexp's finished run is read, not trained again; the peer ends its budget
+    assert omniexp_metrics.stat().st_mtime_ns == written
+    assert task["omniexp"] == first["tasks"]["any_pose"]["omniexp"]
+    assert task["sb3"]["env_steps"] == 1600 and task["sb3"]["parts"] == 2
+    assert task["sb3"]["wall_time_s"] > sb3["wall_time_s"]
+    assert [r["step"] for r in task["sb3"]["rows"]] == [800, 1600]
+    # a finished peer is read as it is
+    third = bench.main([*args, "--peer-max-minutes", "5", "--resume", *TINY_TASK])
+    assert third["tasks"]["any_pose"]["sb3"] == task["sb3"]
+
+
+def test_resume_needs_the_kept_folder(bench: Any) -> None:
+    with pytest.raises(SystemExit):
+        bench.main(["--resume"])

@@ -70,8 +70,23 @@ def read_resolved_config(run_dir: Path) -> dict[str, Any] | None:
     return {str(k): v for k, v in data.items()} if isinstance(data, dict) else None
 
 
-#: Keys added after runs were recorded without them, with the value those runs had.
+#: Keys added after runs were recorded without them, with the value those runs had (the
+#: value that leaves training as it was).
 ADDED_KEYS: dict[str, Any] = {
+    "action.power": 1.0,
+    "agent.her.goals": 0,
+    "agent.her.strategy": "future",
+    "agent.caps_temporal": 0.0,
+    "agent.caps_spatial": 0.0,
+    "agent.caps_sigma": 0.05,
+    "agent.n_step": 1,
+    "trainer.overwrite": False,
+    "env.task.start": "fixed",
+    "env.task.target": "fixed",
+    "env.task.layout": "fixed",
+    "env.task.min_target_distance": 1.0,
+    "env.task.pose_margin": 0.2,
+    "env.task.obstacle_curriculum_episodes": 0,
     "env.num_envs": 1,
     "trainer.candidate_actors": ("online",),
     "network.critic_layer_norm": False,

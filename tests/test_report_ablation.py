@@ -194,6 +194,10 @@ def test_change_label_rules() -> None:
     )
     assert change_label(before, before) == ""
     assert change_label({"x.y": 1}, {}) == "~x.y"
+    # a key the older run's code did not have yet counts as off there (ADDED_KEYS)
+    assert change_label({"x.y": 1}, {"x.y": 1, "env.num_envs": 1}) == ""
+    assert change_label({"x.y": 1, "env.num_envs": 1}, {"x.y": 1}) == ""
+    assert change_label({"x.y": 1}, {"x.y": 1, "env.num_envs": 16}) == "env.num_envs=16"
 
 
 def test_best_step_is_experiment_best() -> None:

@@ -13,7 +13,7 @@ from conftest import CONF, ROOT, sweep_jobs
 from hydra import compose, initialize_config_dir
 
 from omniexp.config import job_dir, register_resolvers, validate
-from omniexp.runfiles import flatten_config
+from omniexp.runfiles import ADDED_KEYS, flatten_config
 
 
 def load_noxfile() -> ModuleType:
@@ -52,42 +52,6 @@ def test_best_sweeps_run_experiment_best_on_the_documented_layouts() -> None:
     assert floor == layouts | {0}
 
 
-#: Keys added after a committed run started, at the value that leaves training unchanged.
-ADDED_OFF = {
-    "action.power": 1.0,
-    "agent.her.goals": 0,
-    "agent.her.strategy": "future",
-    "agent.caps_temporal": 0.0,
-    "agent.caps_spatial": 0.0,
-    "agent.caps_sigma": 0.05,
-    "trainer.overwrite": False,
-    "env.task.obstacle_curriculum_episodes": 0,
-    "env.task.distance_curriculum_episodes": 0,
-    "env.task.curriculum_start_distance": 2.0,
-    "env.task.tight_fraction": 0.0,
-    "env.task.tight_margin": 0.25,
-    "trainer.candidate_actors": ("online",),
-    "env.num_envs": 1,
-    "network.critic_layer_norm": False,
-    "state.sense_walls": False,
-    "state.sense_ahead": False,
-    "env.safety_filter.enabled": False,
-    "env.safety_filter.margin": 0.02,
-    "env.safety_filter.rate": 0.3,
-    "agent.n_step": 1,
-    "agent.her.line_of_sight": False,
-    "reward.terms.progress.distance": "euclidean",
-    "reward.terms.progress.resolution": 0.1,
-    "reward.terms.progress.crash_progress": True,
-    "state.path_direction": False,
-    "state.path_resolution": 0.1,
-    "reward.terms.progress.clearance": 0.0,
-    "agent.preactivation_penalty": 0.0,
-    "agent.search_samples": 0,
-    "agent.search_states": 64,
-    "agent.search_margin": 1.0,
-    "agent.search_weight": 5.0,
-}
 #: Keys that change what a run prints, logs or saves, not what it learns (resume is exact
 #: from any checkpoint step: tests/test_trainer.py).
 COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_interval"}
@@ -155,7 +119,7 @@ def test_any_pose_row_recipes_compose_the_committed_runs_configs(recipe: str, fo
         if key in COSMETIC or key == "seed":
             continue
         if key not in then:
-            assert key in ADDED_OFF and now[key] == ADDED_OFF[key], key
+            assert key in ADDED_KEYS and now[key] == ADDED_KEYS[key], key
         else:
             assert now.get(key) == then[key], key
 

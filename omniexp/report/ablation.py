@@ -25,7 +25,7 @@ import pandas as pd
 from omniexp.report.load import ReportError
 from omniexp.report.stats import summarize
 from omniexp.report.tables import fmt, markdown_table
-from omniexp.runfiles import RUNTIME_KEYS
+from omniexp.runfiles import ADDED_KEYS, RUNTIME_KEYS
 from omniexp.train.selection import selection_score
 
 STEP, NAME = "cfg.ablation.step", "cfg.ablation.name"
@@ -94,10 +94,16 @@ def change_label(previous: Mapping[str, Any], current: Mapping[str, Any]) -> str
     - an object's argument that changes exactly as a plain option does (an interpolation such
       as ``${reward.k_logd}``) is listed once, as the option.
 
-    The seed, the ablation metadata and :data:`omniexp.runfiles.RUNTIME_KEYS` are ignored.
+    The seed, the ablation metadata and :data:`omniexp.runfiles.RUNTIME_KEYS` are ignored, and
+    a key that one side's code did not have yet (:data:`omniexp.runfiles.ADDED_KEYS`) counts
+    as off there.
     """
     prev = {k: v for k, v in previous.items() if _describes_the_step(k)}
     cur = {k: v for k, v in current.items() if _describes_the_step(k)}
+    for key, off in ADDED_KEYS.items():  # a run recorded before the key existed had it off
+        if (key in prev) != (key in cur):
+            prev.setdefault(key, off)
+            cur.setdefault(key, off)
     diff = [k for k in sorted(prev.keys() | cur.keys()) if not _same(prev, cur, k)]
     objects = {k[: -len(TARGET)] for k in prev.keys() | cur.keys() if k.endswith(TARGET)}
     swapped = sorted(p for p in objects if not _same(prev, cur, p + TARGET))

@@ -100,6 +100,7 @@ COSMETIC = {"trainer.progress", "trainer.eval_images", "trainer.checkpoint_inter
         ("ANY_POSE_A45", "a45_intervention_penalty"),
         ("ANY_POSE_A46", "a46_actor_every_update"),
         ("ANY_POSE_A47", "a47_distance_curriculum"),
+        ("ANY_POSE_A51", "a51_tight_tasks"),
         ("ANY_POSE_A27", "a50_second_vote"),  # row a50: the preset at seeds 5-9
     ],
 )

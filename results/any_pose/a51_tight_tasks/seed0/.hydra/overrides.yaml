@@ -1,0 +1,6 @@
+- experiment=any_pose
+- env.task.tight_fraction=0.3
+- env.task.tight_margin=0.25
+- seed=0
+- trainer.progress=false
+- trainer.checkpoint_interval=100000

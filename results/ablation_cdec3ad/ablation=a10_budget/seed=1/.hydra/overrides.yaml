@@ -1,0 +1,4 @@
+- ablation=a10_budget
+- seed=1
+- trainer.skip_done=True
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a10_budget
+- seed=7
+- trainer.skip_done=True
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a10_budget
+- seed=8
+- trainer.skip_done=True
+- trainer.progress=False

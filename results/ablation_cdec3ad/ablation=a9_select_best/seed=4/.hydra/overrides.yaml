@@ -1,0 +1,4 @@
+- ablation=a9_select_best
+- seed=4
+- trainer.skip_done=True
+- trainer.progress=False

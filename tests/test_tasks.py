@@ -223,6 +223,15 @@ def test_tight_tasks_are_drawn_as_often_as_configured_in_training_only() -> None
         assert [_key(t) for t in a] == [_key(t) for t in b]
 
 
+def test_a_tight_draw_without_a_random_end_is_the_plain_one() -> None:
+    env = make_env(compose_tiny("env.task.layout=random"))  # fixed start and target
+    dist, fixed = env.task_distribution, env.configured_task
+    assert not dist.draw_tight(np.random.default_rng(0))
+    plain = dist.sample(np.random.default_rng(1), fixed)
+    tight = dist.sample(np.random.default_rng(1), fixed, tight=True)
+    assert _key(plain) == _key(tight)
+
+
 def test_tight_tasks_resume_with_the_env() -> None:
     cfg = compose_tiny(*RANDOM, "env.task.tight_fraction=0.5")
     env = make_env(cfg)

@@ -255,21 +255,18 @@ class TaskDistribution:
             seed, obstacles = fixed.layout_seed, fixed.obstacles
         world = self.world(obstacles)
         start, target = fixed.start, fixed.target
-        random_start = self.start == "random" or random_start
+        draw_start = self.start == "random" or random_start
+        ends = [e for e, on in (("start", draw_start), ("target", self.target == "random")) if on]
         tight_end = None
-        if tight:
-            ends = [e for e, on in (("start", random_start), ("target", self.target == "random"))
-                    if on]  # fmt: skip
+        if tight and ends:  # the tight end: the one random end, or either of two evenly
             tight_end = ends[int(rng.integers(len(ends)))] if len(ends) > 1 else ends[0]
-        if tight and not ends:
-            tight_end = None
-        if random_start:
+        if draw_start:
             start = self._free_pose(world, rng, "start", None, seed, tight=tight_end == "start")
         if self.target == "random":
             target = self._free_pose(
                 world, rng, "target", start, seed, max_distance, tight=tight_end == "target"
             )
-        elif random_start:
+        elif draw_start:
             for _ in range(MAX_TRIES):  # a start far enough from the fixed target
                 if self._apart(start, target, max_distance):
                     break

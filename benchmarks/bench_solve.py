@@ -44,6 +44,8 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from omniexp.rundir import finished
+
 ROOT = Path(__file__).resolve().parent
 
 
@@ -70,12 +72,6 @@ def omniexp_rows(run_dir: Path) -> list[dict[str, Any]]:
         best = max((s[step] for s in series if step in s), key=lambda e: e.value)
         rows.append({"step": step, "wall_time_s": best.wall_time - start, "rate": best.value})
     return rows
-
-
-def finished(run_dir: Path) -> bool:
-    """Whether the omniexp run in ``run_dir`` ended (``status.json`` says ``ok``)."""
-    status = run_dir / "status.json"
-    return status.is_file() and json.loads(status.read_text()).get("status") == "ok"
 
 
 def run_omniexp(

@@ -289,7 +289,7 @@ class TaskDistribution:
             pose = random_free_pose(world, rng, self.pose_margin)
             if pose is None:
                 break
-            if tight and not world.clearance(np.array(pose[:2]))[()] < self.tight_margin:
+            if tight and not float(world.clearance(np.array(pose[:2]))) < self.tight_margin:
                 continue
             if away_from is None or self._apart(pose, away_from, max_distance):
                 return np.array(pose)

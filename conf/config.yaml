@@ -39,7 +39,7 @@ hydra:
   callbacks:
     # a single run's bad value: one error line before the run folder is created
     validate_first:
-      _target_: omniexp.config.ValidateFirst
+      _target_: omniexp.build.ValidateFirst
     # a -m sweep ends with: jobs ok / failed / skipped and the report command
     sweep_summary:
       _target_: omniexp.summary.SweepSummary

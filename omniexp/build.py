@@ -7,14 +7,17 @@ on option names.
 
 from __future__ import annotations
 
+import copy
+import sys
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, cast
 
 from hydra.errors import InstantiationException
+from hydra.experimental.callback import Callback
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
-from omniexp.config import build_error, check_buffer_memory
+from omniexp.config import build_error, check_buffer_memory, error_line, validate
 from omniexp.env.actions import ActionDefinition
 from omniexp.env.goal_env import GoalObserver, OmniPoseGoalEnv
 from omniexp.env.omni_pose_env import OmniPoseEnv
@@ -343,3 +346,25 @@ def make_trainer(cfg: DictConfig, run_dir: Any) -> Trainer:
         if isinstance(exc, ConfigError):
             raise
         raise ConfigError(str(exc)) from exc
+
+
+class ValidateFirst(Callback):
+    """``hydra.callbacks``: a single run's config is checked (:func:`validate`) and its env
+    built (:func:`make_env`: the task distribution's, world's and terms' own checks) before
+    Hydra creates the run folder, so a bad value prints one ``error:`` line, exits 2 and
+    leaves no empty folder behind. Hydra turns a callback's exceptions into warnings, hence
+    the exit here; anything else this check cannot judge is left to the run, which checks
+    again. A sweep's jobs are checked in their own folders, where a failure is recorded."""
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        task_cfg = copy.deepcopy(config)  # what the task function gets: no hydra node
+        with read_write(task_cfg), open_dict(task_cfg):
+            del task_cfg["hydra"]
+        try:
+            validate(task_cfg)
+            make_env(task_cfg).close()  # built, never reset: no episode is drawn
+        except ConfigError as exc:
+            print(f"error: {error_line(exc)}", file=sys.stderr)
+            raise SystemExit(2) from None
+        except Exception:  # e.g. a ${hydra:...} value, resolvable only inside the run
+            return

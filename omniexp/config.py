@@ -7,19 +7,16 @@ training stack.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 import inspect
 import math
 import os
-import sys
 from collections.abc import Callable
 from typing import Any, get_args
 
 from hydra.errors import MissingConfigException, OverrideParseException
-from hydra.experimental.callback import Callback
-from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict, read_write
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
 
 from omniexp.errors import ConfigError
@@ -315,26 +312,6 @@ def validate(cfg: DictConfig) -> None:
             "out of sight would need a path distance field per copy)",
             False,
         )
-
-
-class ValidateFirst(Callback):
-    """``hydra.callbacks``: a single run's config is checked (:func:`validate`) before Hydra
-    creates the run folder, so a value out of range prints one ``error:`` line, exits 2 and
-    leaves no empty folder behind. Hydra turns a callback's exceptions into warnings, hence
-    the exit here; anything else this check cannot judge is left to the run, which validates
-    again. A sweep's jobs are validated in their own folders, where a failure is recorded."""
-
-    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        task_cfg = copy.deepcopy(config)  # what the task function gets: no hydra node
-        with read_write(task_cfg), open_dict(task_cfg):
-            del task_cfg["hydra"]
-        try:
-            validate(task_cfg)
-        except ConfigError as exc:
-            print(f"error: {error_line(exc)}", file=sys.stderr)
-            raise SystemExit(2) from None
-        except Exception:  # e.g. a ${hydra:...} value, resolvable only inside the run
-            return
 
 
 def error_line(exc: BaseException) -> str:

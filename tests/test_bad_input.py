@@ -2,8 +2,9 @@
 
 Covers the three places an error can surface: Hydra composing the config (wrong type, unknown
 key or option, unparsable override), :func:`omniexp.config.validate` (values out of range,
-cross-key checks, ``+`` keys no schema knows), and building the pieces (a ``_target_`` that
-does not exist).
+cross-key checks, ``+`` keys no schema knows), and building the env (a ``_target_`` that
+does not exist, the task distribution's cross-key checks). All three come before Hydra
+creates the run folder (``omniexp.build.ValidateFirst``).
 """
 
 from __future__ import annotations
@@ -38,8 +39,17 @@ BAD = [
     ("agent.batch_size=20000", "agent.batch_size: must be <= agent.buffer_size (10000)"),
     ("trainer.total_steps=0", "trainer.total_steps: must be an integer >= 1, got 0"),
     ("+agent.foo=1", "agent.foo: unknown key; allowed: _target_, actor_lr,"),
-    # building: a class that does not exist
+    # building the env: a class that does not exist, the task distribution's own checks
     ("state._target_=omniexp.env.states.Nope", "state: cannot build 'omniexp.env.states.Nope'"),
+    (
+        "env.task.tight_fraction=0.3 env.task.tight_margin=0.1",
+        "env.task.tight_margin: must be > env.task.pose_margin (0.2 m), got 0.1",
+    ),
+    (
+        "env.task.distance_curriculum_episodes=10 env.task.curriculum_start_distance=0.5",
+        "env.task.curriculum_start_distance: must be > env.task.min_target_distance (1.0 m)",
+    ),
+    ("env.task.min_target_distance=50", "env.task.min_target_distance: must be in [0, 13.223) (the diagonal"),
 ]
 
 
@@ -48,17 +58,12 @@ def test_bad_override_gives_one_line_and_no_results(
     tmp_path: Path, override: str, expected: str
 ) -> None:
     run_dir = tmp_path / "run"
-    proc = run_cli(*TINY, override, f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    proc = run_cli(*TINY, *override.split(), f"hydra.run.dir={run_dir}", cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, proc.stderr[-2000:]
     assert lines[0].startswith(f"error: {expected}")
-    if override.startswith("state._target_"):  # found while building, in the run folder
-        assert not (run_dir / "metrics.json").exists()
-        assert not (run_dir / "status.json").exists()
-        assert not (run_dir / "checkpoints").exists()
-    else:  # found while composing or validating, before Hydra creates the folder
-        assert not run_dir.exists()
+    assert not run_dir.exists()  # found before Hydra creates the folder
 
 
 def test_hydra_full_error_still_gives_the_traceback(tmp_path: Path) -> None:

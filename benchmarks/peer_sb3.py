@@ -50,6 +50,8 @@ run of the same budget, not the one an uninterrupted run would have been. ``metr
 counts the wall time of every part (``wall_time_s``), ``resumed``, how many parts followed
 the first, and ``replay_at_resume``, the transitions the last part's replay buffer began with
 (one fewer than its steps where a callback stopped the part before SB3 stored that step).
+A part that was killed leaves validations past its last checkpoint; the resumed part drops
+them from ``evaluations.jsonl`` and validates those steps again.
 
 The run folder ``--out``: ``resolved_config.yaml`` (the episodes' config: ``omniexp.evaluate``
 rebuilds the test set from it, ``trainer.test_episodes`` episodes from ``trainer.test_seed``),
@@ -74,7 +76,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 from omegaconf import DictConfig
 
-from omniexp.atomic import write_json
+from omniexp.atomic import write_json, write_jsonl
 from omniexp.build import make_goal_env
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import USER_ERRORS, ConfigError
@@ -165,6 +167,16 @@ def save_checkpoint(model: Any, out: Path, wall_time_s: float, parts: int) -> No
     shutil.rmtree(old, ignore_errors=True)
 
 
+def drop_validations_after(log: Path, env_steps: int) -> None:
+    """Keep the rows of ``log`` (evaluations.jsonl) up to ``env_steps``, the checkpoint's:
+    a part killed after its last checkpoint validated steps the next part trains again."""
+    if log.is_file():
+        rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+        kept = [row for row in rows if row["step"] <= env_steps]
+        if len(kept) < len(rows):
+            write_jsonl(log, kept)
+
+
 def validation_callback(
     cfg: DictConfig, out: Path, plan: Validation, wall_before: float = 0.0, parts: int = 0
 ) -> Any:
@@ -250,6 +262,7 @@ def train_peer(
         model.load_replay_buffer(checkpoint / "replay.pkl")
         wall_before, parts = float(progress["wall_time_s"]), int(progress["parts"]) + 1
         resumed_with = int(model.replay_buffer.size())  # transitions (one env: = steps)
+        drop_validations_after(out / "evaluations.jsonl", int(progress["env_steps"]))
     else:
         record = {"algorithm": "SAC", "replay_buffer": "HerReplayBuffer", "hyperparameters": hp}
         code = {"source": ZOO, "seed": seed, "code": code_version()}

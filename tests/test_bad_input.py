@@ -49,7 +49,10 @@ BAD = [
         "env.task.distance_curriculum_episodes=10 env.task.curriculum_start_distance=0.5",
         "env.task.curriculum_start_distance: must be > env.task.min_target_distance (1.0 m)",
     ),
-    ("env.task.min_target_distance=50", "env.task.min_target_distance: must be in [0, 13.223) (the diagonal"),
+    (
+        "env.task.min_target_distance=50",
+        "env.task.min_target_distance: must be in [0, 13.223) (the diagonal",
+    ),
 ]
 
 

@@ -248,6 +248,19 @@ def test_a_peer_stopped_by_time_resumes_from_its_checkpoint_to_the_budget(
     assert not (out / "checkpoint.new").exists()
 
 
+def test_a_resumed_peer_drops_the_validations_past_its_checkpoint(tmp_path: Path) -> None:
+    """A part killed after its last checkpoint validated steps the next part trains again:
+    those rows go, the rest stay as they were."""
+    peer, log = load_peer_script(), tmp_path / "evaluations.jsonl"
+    rows = [{"step": s, "val_within_goal_rate": s / 1000} for s in (100, 200, 300)]
+    log.write_text("".join(json.dumps(row) + "\n" for row in rows))
+    peer.drop_validations_after(log, 250)
+    assert [json.loads(line) for line in log.read_text().splitlines()] == rows[:2]
+    peer.drop_validations_after(log, 250)  # nothing past it: the file is left alone
+    assert [json.loads(line) for line in log.read_text().splitlines()] == rows[:2]
+    peer.drop_validations_after(tmp_path / "none.jsonl", 250)  # no validations yet
+
+
 def test_a_model_for_another_goal_env_is_a_one_line_error(
     any_pose_yaml: Path, compose_cfg: Callable[..., DictConfig], tmp_path: Path, capsys: Any
 ) -> None:

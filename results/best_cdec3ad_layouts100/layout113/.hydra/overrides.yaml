@@ -1,0 +1,4 @@
+- ablation=a11_long_episodes
+- seed=0
+- env.obstacles.layout_seed=113
+- trainer.progress=False

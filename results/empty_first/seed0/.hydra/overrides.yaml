@@ -1,0 +1,6 @@
+- ablation=a6_td3
+- env=empty
+- trainer.total_steps=50000
+- seed=0
+- trainer.skip_done=True
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a10_budget
+- seed=0
+- env.obstacles.layout_seed=118
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a10_budget
+- seed=0
+- env.obstacles.layout_seed=119
+- trainer.progress=False

@@ -1,0 +1,4 @@
+- ablation=a11_long_episodes
+- env.target.2=180
+- seed=0
+- trainer.progress=False

@@ -18,10 +18,11 @@ that stopped at the target rate or its budget is read.
 Per task (an ``experiment=`` preset), in fresh processes:
 
 * ``omniexp``: ``python -m omniexp.run experiment=TASK seed=S`` with the preset's budget and
-  evaluation schedule. Its validation rate is the shipped candidate's (``target_val_*`` for a
-  run that ships the target actor, ``val_*`` for the online actor, the better of the two when
-  both are candidates); its time is the TensorBoard event of that evaluation less the run's
-  first event (training and every evaluation before it counted).
+  evaluation schedule. Its validation rate (``evaluations.jsonl``) is the shipped
+  candidate's (``target_val_*`` for a run that ships the target actor, ``val_*`` for the
+  online actor, the better of the two when both are candidates); its time is the
+  TensorBoard event of that evaluation less the run's first event (training and every
+  evaluation before it counted).
 * ``sb3``: benchmarks/peer_sb3.py (SAC + HER, the RL Zoo's parking-v0 values) on the same
   task, validated on the same episodes at omniexp's ``trainer.eval_interval``, stopped at
   the target rate, at omniexp's budget or after ``--peer-max-minutes``.
@@ -56,21 +57,28 @@ def first_crossing(rows: list[dict[str, Any]], target: float) -> dict[str, Any] 
 
 def omniexp_rows(run_dir: Path) -> list[dict[str, Any]]:
     """A finished omniexp run's evaluations: step, seconds since its first TensorBoard
-    event, and the within-goal rate of its shipped candidate on the validation set."""
+    event, and the within-goal rate of its shipped candidate on the validation set. The
+    rates come from ``evaluations.jsonl``: TensorBoard keeps float32, where 18 of 20 is
+    0.8999999762 and would miss a target of 0.9."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     cfg = OmegaConf.load(run_dir / "resolved_config.yaml")
     candidates = list(cfg.trainer.get("candidate_actors", ["online"]))
-    tags = {"online": "eval/val_within_goal_rate", "target": "eval/target_val_within_goal_rate"}
+    prefix = {"online": "", "target": "target_"}
     (events,) = sorted((run_dir / "tb").glob("events.*"))
     acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
     acc.Reload()
     start = acc.FirstEventTimestamp()
-    series = [{e.step: e for e in acc.Scalars(tags[c])} for c in candidates]
+    seconds: dict[int, float] = {}  # an evaluation's time: its first candidate's event
+    for c in candidates:
+        for e in acc.Scalars(f"eval/{prefix[c]}val_within_goal_rate"):
+            seconds.setdefault(e.step, e.wall_time - start)
     rows = []
-    for step in sorted(series[0]):
-        best = max((s[step] for s in series if step in s), key=lambda e: e.value)
-        rows.append({"step": step, "wall_time_s": best.wall_time - start, "rate": best.value})
+    for line in (run_dir / "evaluations.jsonl").read_text().splitlines():
+        row = json.loads(line)
+        rates = [row[f"{prefix[c]}val_within_goal_rate"] for c in candidates]
+        step = int(row["step"])
+        rows.append({"step": step, "wall_time_s": seconds[step], "rate": max(rates)})
     return rows
 
 

@@ -44,6 +44,31 @@ def _rows(*pairs: tuple[float, float]) -> list[dict[str, float]]:
     return [{"step": 1000 * (i + 1), "wall_time_s": t, "rate": r} for i, (t, r) in enumerate(pairs)]
 
 
+def test_omniexp_rows_read_exact_rates_so_18_of_20_reaches_90_percent(
+    bench: Any, tmp_path: Path
+) -> None:
+    """TensorBoard stores 18/20 as float32 0.89999998: the rates come from
+    evaluations.jsonl, the seconds from the events, the best candidate per evaluation."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    (tmp_path / "resolved_config.yaml").write_text(
+        "trainer:\n  candidate_actors: [online, target]\n"
+    )
+    rows = [(1000, 0.85, 0.8), (2000, 0.8, 0.9)]
+    with SummaryWriter(str(tmp_path / "tb")) as writer:
+        for step, online, target in rows:
+            writer.add_scalar("eval/val_within_goal_rate", online, step)
+            writer.add_scalar("eval/target_val_within_goal_rate", target, step)
+    lines = [
+        {"step": s, "val_within_goal_rate": o, "target_val_within_goal_rate": t} for s, o, t in rows
+    ]
+    (tmp_path / "evaluations.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
+    got = bench.omniexp_rows(tmp_path)
+    assert [(r["step"], r["rate"]) for r in got] == [(1000, 0.85), (2000, 0.9)]
+    assert 0 <= got[0]["wall_time_s"] <= got[1]["wall_time_s"]
+    assert bench.first_crossing(got, 0.9)["step"] == 2000
+
+
 def test_the_first_crossing_is_the_first_row_at_the_target(bench: Any) -> None:
     rows = _rows((10, 0.5), (20, 0.9), (30, 0.95))
     assert bench.first_crossing(rows, 0.9)["step"] == 2000

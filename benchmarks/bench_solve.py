@@ -45,6 +45,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from omniexp.atomic import read_jsonl
 from omniexp.rundir import finished
 
 ROOT = Path(__file__).resolve().parent
@@ -74,8 +75,7 @@ def omniexp_rows(run_dir: Path) -> list[dict[str, Any]]:
         for e in acc.Scalars(f"eval/{prefix[c]}val_within_goal_rate"):
             seconds.setdefault(e.step, e.wall_time - start)
     rows = []
-    for line in (run_dir / "evaluations.jsonl").read_text().splitlines():
-        row = json.loads(line)
+    for row in read_jsonl(run_dir / "evaluations.jsonl"):
         rates = [row[f"{prefix[c]}val_within_goal_rate"] for c in candidates]
         step = int(row["step"])
         rows.append({"step": step, "wall_time_s": seconds[step], "rate": max(rates)})
@@ -140,9 +140,7 @@ def run_peer(
     if cmd is not None:
         subprocess.run(cmd, check=True, capture_output=True, text=True)
     metrics = json.loads((out / "metrics.json").read_text())
-    log = out / "evaluations.jsonl"
-    lines = log.read_text().splitlines() if log.exists() else []
-    rows = [json.loads(line) for line in lines]
+    rows = read_jsonl(out / "evaluations.jsonl")
     return {
         "rows": [
             {"step": r["step"], "wall_time_s": r["wall_time_s"], "rate": r["val_within_goal_rate"]}

@@ -76,7 +76,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 from omegaconf import DictConfig
 
-from omniexp.atomic import write_json, write_jsonl
+from omniexp.atomic import read_jsonl, write_json, write_jsonl
 from omniexp.build import make_goal_env
 from omniexp.config import error_line, register_resolvers, validate
 from omniexp.errors import USER_ERRORS, ConfigError
@@ -170,11 +170,10 @@ def save_checkpoint(model: Any, out: Path, wall_time_s: float, parts: int) -> No
 def drop_validations_after(log: Path, env_steps: int) -> None:
     """Keep the rows of ``log`` (evaluations.jsonl) up to ``env_steps``, the checkpoint's:
     a part killed after its last checkpoint validated steps the next part trains again."""
-    if log.is_file():
-        rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-        kept = [row for row in rows if row["step"] <= env_steps]
-        if len(kept) < len(rows):
-            write_jsonl(log, kept)
+    rows = read_jsonl(log)
+    kept = [row for row in rows if row["step"] <= env_steps]
+    if len(kept) < len(rows):
+        write_jsonl(log, kept)
 
 
 def validation_callback(

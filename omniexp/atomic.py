@@ -84,6 +84,15 @@ def write_jsonl(path: str | Path, rows: list[dict[str, Any]]) -> None:
     write_atomic(path, "".join(json.dumps(row) + "\n" for row in rows))
 
 
+def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
+    """The rows :func:`write_jsonl` (or an appending writer) left, blank lines skipped; none
+    when the file does not exist."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
 def write_npy(path: str | Path, array: np.ndarray) -> None:
     """A numpy array as ``.npy``, written atomically."""
     buf = io.BytesIO()
